@@ -1,0 +1,29 @@
+"""designer: controllers for precision positioning designed by explicit optimisation.
+
+The package follows the design pipeline of the spiral-servo-writing report
+(``problem file -> plant -> synthesis -> simulation -> analysis -> export``):
+
+``designer.problem``
+    TOML problem files, strictly validated.
+``designer.lti``
+    Continuous and discrete LTI systems (ZPK, SOS, state space), discretisation.
+``designer.plants``
+    Plant catalogue (NSS HDD benchmark, servo-writer FEA model), modal models,
+    measured frequency-response data.
+``designer.trajectory``, ``designer.disturbances``
+    Spiral-writing references and the benchmark disturbance profile.
+``designer.synthesis``
+    Each design step as an optimisation problem (notch shaping, Q-filter
+    cutoff, PD loop, ZPET, ILC, norm-optimal ILC).
+``designer.simulation``, ``designer.analysis``
+    Closed-loop simulation and metrics.
+``designer.export``, ``designer.report``, ``designer.pipeline``
+    Coefficient files, reports and the ``designer run`` pipeline.
+
+Importing :mod:`designer` is cheap: the solvers (CasADi, cvxpy, Clarabel,
+numba) are imported only by the modules that use them.
+"""
+
+__version__ = "0.1.0"
+
+__all__ = ["__version__"]

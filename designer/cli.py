@@ -1,0 +1,135 @@
+"""Command line: ``designer run``, ``designer check``, ``designer keys``.
+
+Errors are one line on stderr and a distinct exit code per class
+(:data:`designer.errors.EXIT_CODES`: 3 bad problem file, 4 infeasible design,
+5 solver failure, 6 failed certificate, 1 anything else); a traceback only
+with ``--debug``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import traceback
+
+from designer import __version__
+from designer.errors import EXIT_CODES, DesignerError
+
+__all__ = ["main"]
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="designer", description="Design, verify and export precision-positioning "
+                                "controllers from a TOML problem file.")
+    p.add_argument("--version", action="version", version=f"designer {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("problem", help="TOML problem file")
+    common.add_argument("--set", dest="overrides", action="append", default=[], metavar="TABLE.KEY=VALUE",
+                        help="override a problem-file value (TOML syntax), e.g. --set ilc.trials=4")
+    common.add_argument("--debug", action="store_true", help="show a traceback on errors")
+
+    r = sub.add_parser("run", parents=[common], help="run every stage and write the outputs")
+    r.add_argument("--out", default=None, help="output directory (default reports/<problem name>/)")
+    r.add_argument("--quiet", action="store_true", help="no progress display and no final summary")
+    r.add_argument("--stages", default=None, help="comma-separated stages to run (with their prerequisites)")
+
+    sub.add_parser("check", parents=[common], help="validate the problem file only")
+
+    k = sub.add_parser("keys", help="list the valid keys of a problem-file table")
+    k.add_argument("table", nargs="?", default=None, help="table name (default: list the tables)")
+    k.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
+    return p
+
+
+def _exit_code(exc: BaseException) -> int:
+    for cls, code in EXIT_CODES.items():
+        if isinstance(exc, cls):
+            return code
+    return 1
+
+
+def _cmd_keys(args) -> int:
+    from designer.problem.fields import describe_fields
+    from designer.problem.spec import SECTIONS, section_class
+
+    if args.table is None:
+        print("tables: " + ", ".join(SECTIONS))
+        print("top-level keys: schema, kind, name, description, seed, stages")
+        return 0
+    if args.table not in SECTIONS:
+        from designer.problem.fields import suggest_key
+
+        print(f"designer: unknown table '{args.table}'; {suggest_key(args.table, list(SECTIONS))}", file=sys.stderr)
+        return 3
+    for row in describe_fields(section_class(args.table)):
+        unit = f" [{row['unit']}]" if row["unit"] else ""
+        rng = f" ({row['range']})" if row["range"] else ""
+        ch = f" one of {list(row['choices'])}" if row["choices"] else ""
+        print(f"{row['key']}{unit} = {row['default']!r}{rng}{ch}\n    {row['doc']}")
+    return 0
+
+
+def _run(args) -> int:
+    from designer.pipeline.progress import Progress
+    from designer.pipeline.runner import default_out_dir, run_stages, write_outputs
+    from designer.problem.load import load_problem
+
+    problem = load_problem(args.problem, args.overrides)
+    if args.command == "check":
+        print(f"{args.problem}: OK ({problem.kind}, stages: {', '.join(problem.stages)}, hash {problem.hash()[:12]})")
+        return 0
+    if args.stages:
+        from dataclasses import replace
+
+        from designer.pipeline.registry import STAGES
+        from designer.problem.fields import suggest_key
+        from designer.errors import SpecError
+
+        names = tuple(s.strip() for s in args.stages.split(",") if s.strip())
+        for s in names:
+            if s not in STAGES:
+                raise SpecError(f"unknown stage '{s}'; {suggest_key(s, list(STAGES))}", key="--stages")
+        problem = replace(problem, stages=names)
+    progress = Progress(quiet=args.quiet)
+    t0 = time.perf_counter()
+    result = run_stages(problem, progress)
+    out = write_outputs(result, args.out or default_out_dir(problem))
+    if not args.quiet:
+        total = time.perf_counter() - t0
+        print(f"designer: {problem.name} done in {total:.1f} s; outputs in {out}/")
+        for name in result.order:
+            for line in result.outputs[name].headline:
+                print(f"  {line}")
+        c = result.summary.get("certificates", {})
+        print(f"  certificates: {c.get('passed', 0)}/{c.get('total', 0)} passed; report: {out}/report.html")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``designer`` console script."""
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "keys":
+            return _cmd_keys(args)
+        return _run(args)
+    except KeyboardInterrupt:
+        print("designer: interrupted; previous outputs left untouched", file=sys.stderr)
+        return 130
+    except DesignerError as exc:
+        if args.debug:
+            traceback.print_exc()
+        print(f"designer: error: {exc}", file=sys.stderr)
+        return _exit_code(exc)
+    except Exception as exc:  # noqa: BLE001 - the CLI must end in one clear line
+        if args.debug:
+            traceback.print_exc()
+        print(f"designer: internal error: {type(exc).__name__}: {exc} (rerun with --debug for a traceback)",
+              file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

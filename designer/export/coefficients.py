@@ -1,0 +1,83 @@
+"""Filter records for ``coefficients.json``.
+
+Every record states its ``form`` (``zpk``, ``sos``, ``fir``), sample time,
+shape, units and, for noncausal filters, ``preview_samples``. Floats are
+written by :func:`~designer.problem.spec.canonical_json` with Python's
+round-trip ``repr``, so the same design gives the same bytes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from designer.errors import SpecError
+from designer.lti.noncausal import Fir, Noncausal
+from designer.lti.sos import Sos
+from designer.lti.zpk import Zpk
+
+__all__ = ["filter_record", "sos_record", "zpk_record", "fir_record", "floats"]
+
+
+def floats(x) -> list:
+    """Plain Python floats (nested lists) for JSON."""
+    a = np.asarray(x, dtype=float)
+    return a.tolist()
+
+
+def _roots(r: np.ndarray) -> dict:
+    r = np.asarray(r, complex)
+    # Deterministic order: by real part, then imaginary part.
+    order = np.lexsort((r.imag, r.real))
+    r = r[order]
+    return {"re": floats(r.real), "im": floats(r.imag)}
+
+
+def zpk_record(z: Zpk) -> dict:
+    """Record of a :class:`Zpk` (roots sorted; discrete ones also as SOS)."""
+    rec = {"form": "zpk", "ts_s": z.ts_s, "zeros": _roots(z.zeros), "poles": _roots(z.poles), "gain": float(z.gain),
+           "shape": [int(z.zeros.size), int(z.poles.size)]}
+    if z.ts_s is not None:
+        rec["sos"] = sos_record(z.to_sos())
+    return rec
+
+
+def sos_record(s: Sos) -> dict:
+    """Record of an :class:`Sos`: ``sections`` rows ``[b0, b1, b2, 1, a1, a2]`` in ``z^-1``."""
+    return {"form": "sos", "ts_s": s.ts_s, "shape": list(s.sections.shape), "sections": floats(s.sections),
+            "delay_samples": int(s.delay_samples)}
+
+
+def fir_record(f: Fir, preview: int | None = None) -> dict:
+    """Record of a :class:`Fir` (``y[k] = sum_i taps[i] x[k + preview - i]``)."""
+    return {"form": "fir", "ts_s": f.ts_s, "shape": [int(f.taps.size)], "taps": floats(f.taps),
+            "preview_samples": int(f.preview_samples if preview is None else preview)}
+
+
+def filter_record(obj, input_unit: str = "", output_unit: str = "", description: str = "") -> dict:
+    """Record of any designed filter, with units and a description.
+
+    Parameters
+    ----------
+    obj : Zpk, Sos, Fir or Noncausal
+        The filter.
+    input_unit, output_unit : str
+        Units of the filter's input and output signals.
+    description : str
+        What the filter is (cite the report's equation).
+    """
+    if isinstance(obj, Noncausal):
+        c = obj.causal
+        rec = fir_record(c, obj.preview_samples) if isinstance(c, Fir) else {**sos_record(c),
+                                                                           "preview_samples": obj.preview_samples}
+    elif isinstance(obj, Zpk):
+        rec = zpk_record(obj)
+    elif isinstance(obj, Sos):
+        rec = sos_record(obj)
+    elif isinstance(obj, Fir):
+        rec = fir_record(obj)
+    else:
+        raise SpecError(f"cannot serialise {type(obj).__name__} as a filter")
+    rec["units"] = {"input": input_unit, "output": output_unit}
+    if description:
+        rec["description"] = description
+    return rec

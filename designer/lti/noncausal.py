@@ -1,0 +1,203 @@
+"""Noncausal filters as a causal part plus an explicit preview.
+
+ZPET feedforward (report eq. 3.30, Fig. 3.17), the E-filter (eq. 3.32) and
+the zero-phase FIR Q filter of ILC (eq. 4.10-4.12) need future samples. They
+are stored as ``H(z) = z^preview * C(z)`` with ``C`` causal, the form a DSP
+implements by feeding the ``preview``-step-advanced reference (Fig. 3.17).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from designer.errors import SpecError
+from designer.lti._common import check_f_hz, check_same_ts, frozen_array
+
+__all__ = ["Fir", "Noncausal", "apply_with_preview"]
+
+
+@dataclass(frozen=True)
+class Fir:
+    """FIR filter ``H(z) = z^preview * sum_i taps[i] z^-i``.
+
+    Parameters
+    ----------
+    taps : array_like
+        Coefficients ``h[0..n-1]``.
+    ts_s : float
+        Sample time in seconds.
+    preview_samples : int
+        Advance in samples (``>= 0``); a symmetric (zero-phase) FIR of length
+        ``2p + 1`` has ``preview_samples = p``.
+    name : str
+        Optional label.
+    """
+
+    taps: np.ndarray
+    ts_s: float
+    preview_samples: int = 0
+    name: str = field(default="", compare=False)
+
+    def __post_init__(self):
+        taps = frozen_array(np.atleast_1d(self.taps), ndim=1, name="taps")
+        if taps.size == 0:
+            raise SpecError("an FIR filter needs at least one tap")
+        object.__setattr__(self, "taps", taps)
+        if not float(self.ts_s) > 0:
+            raise SpecError("ts_s must be positive")
+        object.__setattr__(self, "ts_s", float(self.ts_s))
+        p = int(self.preview_samples)
+        if p != self.preview_samples or p < 0:
+            raise SpecError("preview_samples must be a non-negative integer")
+        object.__setattr__(self, "preview_samples", p)
+
+    def freqresp(self, f_hz) -> np.ndarray:
+        """Complex response on ``f_hz`` [Hz], preview included."""
+        f = check_f_hz(f_hz, self.ts_s)
+        w = 2 * np.pi * f * self.ts_s
+        k = np.arange(self.taps.size) - self.preview_samples
+        return np.exp(-1j * np.outer(w, k)) @ self.taps
+
+    def dcgain(self) -> float:
+        """Sum of the taps."""
+        return float(self.taps.sum())
+
+    def is_symmetric(self, tol: float = 1e-12) -> bool:
+        """True for a zero-phase FIR (symmetric taps centred on the preview)."""
+        n = self.taps.size
+        return n == 2 * self.preview_samples + 1 and bool(
+            np.allclose(self.taps, self.taps[::-1], atol=tol * np.max(np.abs(self.taps)))
+        )
+
+    def causal(self) -> "Fir":
+        """The causal part (preview dropped)."""
+        return Fir(self.taps, self.ts_s, 0, self.name)
+
+    def filter(self, x, axis: int = -1) -> np.ndarray:
+        """Causal filtering (no preview) of ``x`` from zero state."""
+        import scipy.signal as sig
+
+        return sig.lfilter(self.taps, [1.0], np.asarray(x, float), axis=axis)
+
+    def __mul__(self, other: "Fir") -> "Fir":
+        if not isinstance(other, Fir):
+            return NotImplemented
+        ts = check_same_ts(self.ts_s, other.ts_s, "FIR filters")
+        return Fir(np.convolve(self.taps, other.taps), ts, self.preview_samples + other.preview_samples)
+
+
+@dataclass(frozen=True)
+class Noncausal:
+    """``H(z) = z^preview_samples * C(z)`` with a causal part ``C``.
+
+    Parameters
+    ----------
+    causal : Sos, Zpk or Fir
+        Causal part (a ``Fir`` given here must have ``preview_samples = 0``).
+    preview_samples : int
+        Advance in samples (``>= 0``).
+    name : str
+        Optional label.
+    """
+
+    causal: object
+    preview_samples: int
+    name: str = field(default="", compare=False)
+
+    def __post_init__(self):
+        from designer.lti.sos import Sos
+        from designer.lti.zpk import Zpk
+
+        c = self.causal
+        if isinstance(c, Zpk):
+            if c.ts_s is None:
+                raise SpecError("the causal part of a Noncausal filter must be discrete")
+            c = c.to_sos()
+        if isinstance(c, Fir) and c.preview_samples:
+            raise SpecError("give the FIR's preview in Noncausal.preview_samples, not in the FIR")
+        if not isinstance(c, (Sos, Fir)):
+            raise SpecError(f"causal part must be Sos, Zpk or Fir, got {type(c).__name__}")
+        object.__setattr__(self, "causal", c)
+        p = int(self.preview_samples)
+        if p != self.preview_samples or p < 0:
+            raise SpecError("preview_samples must be a non-negative integer")
+        object.__setattr__(self, "preview_samples", p)
+
+    @property
+    def ts_s(self) -> float:
+        """Sample time in seconds."""
+        return self.causal.ts_s
+
+    def freqresp(self, f_hz) -> np.ndarray:
+        """Complex response on ``f_hz`` [Hz], preview included."""
+        f = check_f_hz(f_hz, self.ts_s)
+        return self.causal.freqresp(f) * np.exp(2j * np.pi * f * self.ts_s * self.preview_samples)
+
+    def dcgain(self) -> float:
+        """Gain at ``z = 1``."""
+        return self.causal.dcgain()
+
+    def apply(self, x, pad: Literal["edge", "zero"] = "edge") -> np.ndarray:
+        """Filter a finite record with the preview (see :func:`apply_with_preview`)."""
+        return apply_with_preview(self.causal, self.preview_samples, x, pad)
+
+    def then(self, other: "Noncausal") -> "Noncausal":
+        """Cascade with another noncausal filter (previews add)."""
+        from designer.lti.sos import Sos
+
+        check_same_ts(self.ts_s, other.ts_s, "noncausal filters")
+        a, b = self.causal, other.causal
+        if isinstance(a, Fir) and isinstance(b, Fir):
+            c = a * b
+        else:
+            sa = a if isinstance(a, Sos) else _fir_to_sos(a)
+            sb = b if isinstance(b, Sos) else _fir_to_sos(b)
+            c = Sos(np.vstack([sa.sections, sb.sections]), sa.ts_s, sa.delay_samples + sb.delay_samples)
+        return Noncausal(c, self.preview_samples + other.preview_samples)
+
+
+def _fir_to_sos(fir: Fir):
+    """Exact SOS form of a causal FIR (roots of its polynomial; moderate lengths only)."""
+    from designer.lti.zpk import Zpk
+
+    den = np.zeros(fir.taps.size)
+    den[0] = 1.0
+    return Zpk.from_num_den(fir.taps, den, fir.ts_s, fir.name).to_sos()
+
+
+def apply_with_preview(causal, preview: int, x, pad: Literal["edge", "zero"] = "edge") -> np.ndarray:
+    """Apply ``z^preview C(z)`` to a finite record ``x[0..N-1]``.
+
+    The record is extended by ``preview`` samples at its end (``pad="edge"``
+    repeats the last value, as for a reference at rest; ``"zero"`` appends
+    zeros, as for an error signal), filtered causally from zero state, and the
+    first ``preview`` output samples are dropped, so ``y[k]`` uses
+    ``x[k + preview]``.
+
+    Parameters
+    ----------
+    causal : object with ``filter(x)``
+        Causal part (Sos or Fir).
+    preview : int
+        Advance in samples.
+    x : array_like, 1-D
+        Record at the filter's sample time.
+    pad : {"edge", "zero"}
+        End extension.
+    """
+    x = np.asarray(x, dtype=float)
+    if x.ndim != 1:
+        raise SpecError("apply_with_preview expects a 1-D record")
+    if preview == 0:
+        return causal.filter(x)
+    if pad == "edge":
+        ext = np.full(preview, x[-1])
+    elif pad == "zero":
+        ext = np.zeros(preview)
+    else:
+        raise SpecError(f"pad must be 'edge' or 'zero', got {pad!r}")
+    y = causal.filter(np.concatenate([x, ext]))
+    return y[preview:]

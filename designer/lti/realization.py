@@ -1,0 +1,178 @@
+"""Well-scaled state-space realisations of ZPK and SOS filters.
+
+A filter is realised as a cascade of first- and second-order blocks; complex
+pole pairs use the real modal block ``[[sigma, omega], [-omega, sigma]]`` and
+each block's input and output vectors are balanced. The result is block
+lower-triangular with entries of moderate size, unlike the companion form
+(``numerics.md`` pitfall 4: entries from 2e-44 to 7e35).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from designer.errors import SpecError
+from designer.lti.statespace import StateSpace, series
+
+__all__ = ["zpk_to_ss", "sos_to_ss", "section_ss", "delay_ss"]
+
+
+def section_ss(num, den, ts_s: float | None) -> StateSpace:
+    """Realise one section ``num(x) / den(x)`` (descending powers, degree <= 2).
+
+    Parameters
+    ----------
+    num, den : array_like
+        Polynomials in ``s`` or ``z`` with ``deg(num) <= deg(den) <= 2``.
+    ts_s : float or None
+        Sample time.
+    """
+    num = np.trim_zeros(np.atleast_1d(np.asarray(num, float)), "f")
+    den = np.trim_zeros(np.atleast_1d(np.asarray(den, float)), "f")
+    if den.size == 0:
+        raise SpecError("zero denominator")
+    if num.size == 0:
+        num = np.zeros(1)
+    num, den = num / den[0], den / den[0]
+    nd = den.size - 1
+    if num.size - 1 > nd:
+        raise SpecError("improper section")
+    num = np.concatenate([np.zeros(nd + 1 - num.size), num])
+    dfeed = num[0]
+    r = num - dfeed * den  # strictly proper remainder, r[0] == 0
+    if nd == 0:
+        return StateSpace(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), [[dfeed]], ts_s)
+    if nd == 1:
+        p = -den[1]
+        r0 = r[1]
+        g = np.sqrt(abs(r0)) if r0 != 0 else 1.0
+        return StateSpace([[p]], [[g]], [[r0 / g]], [[dfeed]], ts_s)
+    a1, a0 = den[1], den[2]
+    r1, r0 = r[1], r[2]
+    disc = a1 * a1 - 4 * a0
+    if disc < 0:
+        sigma = -a1 / 2
+        omega = np.sqrt(-disc) / 2
+        a = np.array([[sigma, omega], [-omega, sigma]])
+        # B = [0, g]^T, C = [c1, c2]: C adj(xI - A) B = g c2 x + g (omega c1 - sigma c2).
+        c2u = r1
+        c1u = (r0 + sigma * r1) / omega
+        g = np.sqrt(np.hypot(c1u, c2u)) if (c1u or c2u) else 1.0
+        return StateSpace(a, [[0.0], [g]], [[c1u / g, c2u / g]], [[dfeed]], ts_s)
+    # Real poles p1, p2: x1' = p1 x1 + beta u, x2' = p2 x2 + gamma x1.
+    sq = np.sqrt(disc)
+    p1 = (-a1 + sq) / 2 if a1 <= 0 else (-a1 - sq) / 2
+    p2 = a0 / p1 if p1 != 0 else (-a1 - p1)
+    # transfer = c1 beta/(x - p1) + c2 gamma beta/((x - p1)(x - p2))
+    #          = [c1 beta (x - p2) + c2 gamma beta] / den
+    beta = 1.0
+    gamma = max(1.0, abs(p1), abs(p2)) if ts_s is None else 1.0
+    c1 = r1 / beta
+    c2 = (r0 + r1 * p2) / (gamma * beta)
+    a = np.array([[p1, 0.0], [gamma, p2]])
+    # Balance input and output vectors of the block.
+    s = np.sqrt(np.hypot(c1, c2)) if (c1 or c2) else 1.0
+    return StateSpace(a, [[beta * s], [0.0]], [[c1 / s, c2 / s]], [[dfeed]], ts_s)
+
+
+def delay_ss(n: int, ts_s: float) -> StateSpace:
+    """Pure delay ``z^-n`` as a shift register (``n`` states)."""
+    if n == 0:
+        return StateSpace(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), [[1.0]], ts_s)
+    a = np.diag(np.ones(n - 1), -1)
+    b = np.zeros((n, 1))
+    b[0, 0] = 1.0
+    c = np.zeros((1, n))
+    c[0, -1] = 1.0
+    return StateSpace(a, b, c, [[0.0]], ts_s)
+
+
+def sos_to_ss(sos) -> StateSpace:
+    """Cascade realisation of a :class:`~designer.lti.sos.Sos` (delay first)."""
+    blocks = []
+    if sos.delay_samples:
+        blocks.append(delay_ss(sos.delay_samples, sos.ts_s))
+    for b0, b1, b2, a0, a1, a2 in sos.sections:
+        # (b0 + b1 z^-1 + b2 z^-2)/(1 + a1 z^-1 + a2 z^-2) = (b0 z^2 + b1 z + b2)/(z^2 + a1 z + a2)
+        if a2 == 0 and b2 == 0:
+            blocks.append(section_ss([b0, b1], [1.0, a1], sos.ts_s))
+        else:
+            blocks.append(section_ss([b0, b1, b2], [1.0, a1, a2], sos.ts_s))
+    ss = series(*blocks) if len(blocks) > 1 else blocks[0]
+    return ss.renamed(inputs=("u",), outputs=("y",), name=sos.name)
+
+
+def zpk_to_ss(zpk) -> StateSpace:
+    """Cascade realisation of a :class:`~designer.lti.zpk.Zpk`.
+
+    Discrete systems go through :meth:`Zpk.to_sos` (pairing by proximity, the
+    delay explicit); continuous ones pair complex roots into second-order
+    blocks and real roots into first-order blocks.
+    """
+    if zpk.ts_s is not None:
+        return sos_to_ss(zpk.to_sos())
+    if zpk.zeros.size > zpk.poles.size:
+        raise SpecError(f"improper continuous system {zpk}")
+    poles = _split(zpk.poles)
+    zeros = _split(zpk.zeros)
+    # Assign zero factors (deg 1 or 2) to pole factors with room, nearest first.
+    sections = []
+    zeros_left = sorted(zeros, key=lambda f: -len(f))
+    for pf in sorted(poles, key=lambda f: -len(f)):
+        room = len(pf)
+        assigned = []
+        while zeros_left and room > 0:
+            # Nearest zero factor that fits.
+            best = None
+            for i, zf in enumerate(zeros_left):
+                if len(zf) <= room:
+                    dist = min(abs(zz - pp) for zz in zf for pp in pf)
+                    if best is None or dist < best[0]:
+                        best = (dist, i)
+            if best is None:
+                break
+            zf = zeros_left.pop(best[1])
+            assigned += zf
+            room -= len(zf)
+        sections.append((assigned, pf))
+    if zeros_left:
+        raise SpecError("could not pair zeros with poles (improper remainder)")
+    blocks = []
+    gain = zpk.gain
+    for zf, pf in sections:
+        num = np.real(np.poly(zf)) if zf else np.array([1.0])
+        den = np.real(np.poly(pf))
+        blocks.append(section_ss(num, den, None))
+    if not blocks:
+        return StateSpace(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), [[gain]], None, ("u",), ("y",), zpk.name)
+    ss = series(*blocks) if len(blocks) > 1 else blocks[0]
+    # Distribute the gain over the output vector.
+    return StateSpace(ss.a, ss.b, ss.c * gain, ss.d * gain, None, ("u",), ("y",), zpk.name)
+
+
+def _split(roots) -> list[list[complex]]:
+    """Group roots into conjugate pairs and single real roots."""
+    r = [complex(x) for x in roots]
+    out: list[list[complex]] = []
+    used = [False] * len(r)
+    reals = []
+    for i, x in enumerate(r):
+        if used[i]:
+            continue
+        if x.imag == 0:
+            used[i] = True
+            reals.append(x)
+            continue
+        j = min(
+            (k for k in range(len(r)) if not used[k] and k != i),
+            key=lambda k: abs(r[k] - x.conjugate()),
+        )
+        used[i] = used[j] = True
+        out.append([x, r[j]])
+    reals.sort(key=lambda x: x.real)
+    # Pair real roots two by two (second-order blocks with real poles).
+    while len(reals) >= 2:
+        out.append([reals.pop(0), reals.pop(0)])
+    if reals:
+        out.append([reals.pop()])
+    return out

@@ -1,0 +1,1 @@
+"""The ``designer run`` pipeline: stages, context, runner and atomic outputs."""

@@ -1,0 +1,113 @@
+"""What a stage returns: summary numbers, coefficients, arrays, figures, report blocks."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = ["Figure", "Table", "Text", "Certificate", "ReportSection", "StageOutput", "deep_merge"]
+
+
+@dataclass(frozen=True)
+class Figure:
+    """A rendered figure.
+
+    Parameters
+    ----------
+    name : str
+        File stem (``figures/<name>.png``).
+    png : bytes
+        PNG image.
+    caption : str
+        Caption shown under the figure (cite the report's figure number).
+    """
+
+    name: str
+    png: bytes
+    caption: str
+
+
+@dataclass(frozen=True)
+class Table:
+    """A table with a header row."""
+
+    header: tuple[str, ...]
+    rows: tuple[tuple, ...]
+    caption: str = ""
+
+
+@dataclass(frozen=True)
+class Text:
+    """A paragraph (plain text; blank lines separate paragraphs)."""
+
+    text: str
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """One pass/fail check with its measured value and limit."""
+
+    name: str
+    passed: bool
+    value: str
+    limit: str
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class ReportSection:
+    """A report section: a title and its blocks in order."""
+
+    title: str
+    blocks: tuple = ()
+
+
+@dataclass
+class StageOutput:
+    """Result of one stage.
+
+    Parameters
+    ----------
+    summary : dict
+        Nested metrics merged into ``summary.json`` (units in key names).
+    coefficients : dict
+        Nested filter records merged into ``coefficients.json``.
+    arrays : dict
+        ``{file_stem: ndarray}`` sidecars written as ``.npy``.
+    section : ReportSection or None
+        The stage's report section.
+    certificates : list of Certificate
+        Pass/fail checks (also listed in the report's certificate table).
+    headline : list of str
+        Lines of the terminal summary.
+    published : list of tuple
+        ``(quantity, report's value, this run, explanation)`` rows for the
+        report's table of published numbers beside this run's.
+    files : dict
+        Extra output files ``{relative_path: bytes}`` (e.g. ``coefficients.h``).
+    data : Any
+        Python objects for later stages (never serialised).
+    """
+
+    summary: dict = field(default_factory=dict)
+    coefficients: dict = field(default_factory=dict)
+    arrays: dict = field(default_factory=dict)
+    section: ReportSection | None = None
+    certificates: list = field(default_factory=list)
+    headline: list = field(default_factory=list)
+    published: list = field(default_factory=list)
+    files: dict = field(default_factory=dict)
+    data: Any = None
+
+
+def deep_merge(into: dict, new: dict, path: str = "") -> dict:
+    """Merge nested dict ``new`` into ``into``; a key set twice is an error."""
+    for k, v in new.items():
+        key = f"{path}.{k}" if path else k
+        if k in into:
+            if isinstance(into[k], dict) and isinstance(v, dict):
+                deep_merge(into[k], v, key)
+                continue
+            raise KeyError(f"summary key '{key}' written by two stages")
+        into[k] = v
+    return into

@@ -1,0 +1,150 @@
+"""Run a problem's stages and write every output atomically.
+
+All stages run in memory first. Only when every stage has succeeded are the
+files written, into a temporary sibling directory that then replaces the
+output directory; a failure at any point leaves the previous outputs intact.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from designer import __version__
+from designer.pipeline.context import RunContext
+from designer.pipeline.outputs import StageOutput, deep_merge
+from designer.pipeline.progress import Progress
+from designer.pipeline.registry import load_stage, resolve_order
+from designer.problem.spec import Problem, canonical_json
+
+__all__ = ["RunResult", "run_stages", "run_problem", "write_outputs", "default_out_dir"]
+
+
+@dataclass
+class RunResult:
+    """Everything a run produced (before or after writing)."""
+
+    problem: Problem
+    order: list
+    outputs: dict
+    timings_s: dict
+    summary: dict = field(default_factory=dict)
+    coefficients: dict = field(default_factory=dict)
+    out_dir: Path | None = None
+
+
+def default_out_dir(problem: Problem) -> Path:
+    """``reports/<problem name>/`` relative to the current directory."""
+    return Path("reports") / problem.name
+
+
+def run_stages(problem: Problem, progress: Progress | None = None) -> RunResult:
+    """Run the problem's stages (and their prerequisites) in order, in memory."""
+    progress = progress or Progress(quiet=True)
+    ctx = RunContext(problem, progress)
+    order = resolve_order(problem.stages)
+    timings: dict[str, float] = {}
+    for name in order:
+        mod = load_stage(name)
+        t0 = time.perf_counter()
+        with progress.stage(mod.TITLE):
+            out = mod.run(ctx)
+        if not isinstance(out, StageOutput):
+            raise TypeError(f"stage {name} returned {type(out).__name__}, not StageOutput")
+        timings[name] = time.perf_counter() - t0
+        ctx.results[name] = out
+    summary: dict = {"problem": {"name": problem.name, "hash": problem.hash(), "kind": problem.kind}}
+    coeffs: dict = {
+        "designer_version": __version__,
+        "problem": problem.normalized(),
+        "problem_hash": problem.hash(),
+        "ts_s": problem.ts_s,
+    }
+    for name in order:
+        deep_merge(summary, ctx.results[name].summary)
+        deep_merge(coeffs, ctx.results[name].coefficients)
+    certs = [c for n in order for c in ctx.results[n].certificates]
+    summary.setdefault("certificates", {})
+    summary["certificates"]["passed"] = sum(1 for c in certs if c.passed)
+    summary["certificates"]["total"] = len(certs)
+    return RunResult(problem, order, dict(ctx.results), timings, summary, coeffs)
+
+
+def _npy_bytes(arr: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, np.ascontiguousarray(arr), allow_pickle=False)
+    return buf.getvalue()
+
+
+def _collect_files(result: RunResult) -> dict[str, bytes]:
+    from designer.report.render import render_html, render_markdown
+
+    files: dict[str, bytes] = {}
+    files["coefficients.json"] = canonical_json(result.coefficients).encode()
+    files["summary.json"] = canonical_json(result.summary).encode()
+    files["timings.json"] = (json.dumps({k: round(v, 4) for k, v in result.timings_s.items()}, indent=2) + "\n").encode()
+    for name in result.order:
+        out: StageOutput = result.outputs[name]
+        for stem, arr in out.arrays.items():
+            files[f"arrays/{stem}.npy"] = _npy_bytes(np.asarray(arr))
+        for rel, data in out.files.items():
+            files[rel] = data if isinstance(data, bytes) else str(data).encode()
+        if out.section is not None:
+            for blk in out.section.blocks:
+                png = getattr(blk, "png", None)
+                if png is not None:
+                    files[f"figures/{blk.name}.png"] = png
+    files["report.html"] = render_html(result).encode()
+    files["report.md"] = render_markdown(result).encode()
+    return files
+
+
+def write_outputs(result: RunResult, out_dir: str | Path) -> Path:
+    """Write all files of ``result`` into ``out_dir``, atomically.
+
+    The files are written to a temporary directory beside ``out_dir``, which
+    then replaces it (the old directory is moved aside and removed only after
+    the new one is in place).
+    """
+    out_dir = Path(out_dir)
+    files = _collect_files(result)  # everything rendered before touching the disk
+    parent = out_dir.resolve().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes 0700; outputs are ordinary files
+    try:
+        for rel, data in sorted(files.items()):
+            path = tmp / rel
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(data)
+        old = None
+        if out_dir.exists():
+            old = parent / f".{out_dir.name}.old-{os.getpid()}"
+            if old.exists():
+                shutil.rmtree(old)
+            os.replace(out_dir, old)
+        os.replace(tmp, out_dir)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    result.out_dir = out_dir
+    return out_dir
+
+
+def run_problem(problem: Problem, out_dir: str | Path | None = None, progress: Progress | None = None) -> RunResult:
+    """Run every stage of ``problem`` and write the outputs (see module doc)."""
+    result = run_stages(problem, progress)
+    write_outputs(result, out_dir or default_out_dir(problem))
+    return result

@@ -1,0 +1,1 @@
+"""Pipeline stages (one module each; see :mod:`designer.pipeline.registry`)."""

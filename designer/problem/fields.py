@@ -1,0 +1,236 @@
+"""Declarative, strictly validated spec records.
+
+Spec dataclasses (one per problem-file table) declare their fields with
+:func:`param`, which records the documentation, unit and valid range. The
+same records are used from Python and from TOML:
+
+* :func:`check_params` validates a record in its ``__post_init__`` (ranges,
+  choices), raising :class:`~designer.errors.SpecError` naming the key;
+* :func:`from_table` builds a record from a TOML table, rejecting unknown keys
+  with the nearest valid key suggested (and "missing unit" when a key lacks
+  its unit suffix), converting types and prefixing every error with the
+  file and dotted key.
+"""
+
+from __future__ import annotations
+
+import difflib
+import types
+import typing
+from dataclasses import MISSING, field, fields, is_dataclass
+from typing import Any, Literal, get_args, get_origin
+
+from designer.errors import SpecError
+
+__all__ = ["param", "check_params", "from_table", "to_table", "describe_fields", "suggest_key"]
+
+
+def param(default: Any = MISSING, *, doc: str, unit: str | None = None, min: float | None = None,
+          max: float | None = None, gt: float | None = None, lt: float | None = None,
+          choices: tuple | None = None, default_factory: Any = MISSING):
+    """A documented, range-checked dataclass field.
+
+    Parameters
+    ----------
+    default : Any
+        Default value (omit for a required key).
+    doc : str
+        One-line meaning of the key (shown in errors and reports).
+    unit : str, optional
+        Unit of the value (also encoded in the key name, e.g. ``_hz``).
+    min, max : float, optional
+        Inclusive bounds.
+    gt, lt : float, optional
+        Exclusive bounds.
+    choices : tuple, optional
+        Allowed values.
+    default_factory : callable, optional
+        Factory for mutable/nested defaults.
+    """
+    meta = {"doc": doc, "unit": unit, "min": min, "max": max, "gt": gt, "lt": lt, "choices": choices}
+    if default_factory is not MISSING:
+        return field(default_factory=default_factory, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def _bounds_text(meta) -> str:
+    parts = []
+    if meta.get("gt") is not None:
+        parts.append(f"> {meta['gt']}")
+    if meta.get("min") is not None:
+        parts.append(f">= {meta['min']}")
+    if meta.get("lt") is not None:
+        parts.append(f"< {meta['lt']}")
+    if meta.get("max") is not None:
+        parts.append(f"<= {meta['max']}")
+    return " and ".join(parts)
+
+
+def _check_value(name: str, value, meta) -> None:
+    if value is None:
+        return
+    choices = meta.get("choices")
+    if choices is not None and value not in choices:
+        near = difflib.get_close_matches(str(value), [str(c) for c in choices], n=1)
+        hint = f" (did you mean '{near[0]}'?)" if near else ""
+        raise SpecError(f"{value!r} is not valid; choose one of {list(choices)}{hint}", key=name)
+    vals = value if isinstance(value, (tuple, list)) else (value,)
+    for v in vals:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            continue
+        unit = f" {meta['unit']}" if meta.get("unit") else ""
+        bad = (
+            (meta.get("min") is not None and v < meta["min"])
+            or (meta.get("max") is not None and v > meta["max"])
+            or (meta.get("gt") is not None and not v > meta["gt"])
+            or (meta.get("lt") is not None and not v < meta["lt"])
+            or v != v
+        )
+        if bad:
+            raise SpecError(f"{v!r}{unit} is out of range; valid: {_bounds_text(meta)}{unit}", key=name)
+
+
+def check_params(obj) -> None:
+    """Validate every :func:`param` field of a dataclass instance (call in ``__post_init__``)."""
+    for f in fields(obj):
+        if f.metadata:
+            _check_value(f.name, getattr(obj, f.name), f.metadata)
+
+
+def suggest_key(key: str, valid: list[str]) -> str:
+    """Hint for an unknown key: a missing unit suffix or the nearest valid key."""
+    with_unit = [v for v in valid if v.startswith(key + "_")]
+    if with_unit:
+        return f"missing unit: did you mean '{with_unit[0]}'?"
+    near = difflib.get_close_matches(key, valid, n=1, cutoff=0.5)
+    if near:
+        return f"did you mean '{near[0]}'?"
+    return f"valid keys: {sorted(valid)}"
+
+
+def _type_name(tp) -> str:
+    return getattr(tp, "__name__", str(tp))
+
+
+def _convert(value, tp, key: str, file: str | None):
+    """Convert a TOML value to the annotated type ``tp``."""
+    origin = get_origin(tp)
+    args = get_args(tp)
+    if tp is Any:
+        return value
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _convert(value, a, key, file)
+            except SpecError as exc:
+                errors.append(exc.message)
+        raise SpecError(errors[0] if errors else "invalid value", file=file, key=key)
+    if origin is Literal:
+        if value not in args:
+            near = difflib.get_close_matches(str(value), [str(a) for a in args], n=1)
+            hint = f" (did you mean '{near[0]}'?)" if near else ""
+            raise SpecError(f"{value!r} is not valid; choose one of {list(args)}{hint}", file=file, key=key)
+        return value
+    if origin in (tuple, list):
+        if not isinstance(value, (list, tuple)):
+            raise SpecError(f"expected an array, got {type(value).__name__} {value!r}", file=file, key=key)
+        item_tp = args[0] if args else Any
+        return tuple(_convert(v, item_tp, f"{key}[{i}]", file) for i, v in enumerate(value))
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise SpecError(f"expected a table, got {type(value).__name__}", file=file, key=key)
+        return dict(value)
+    if is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise SpecError(f"expected a table, got {type(value).__name__} {value!r}", file=file, key=key)
+        return from_table(tp, value, key, file)
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise SpecError(f"expected a number, got {type(value).__name__} {value!r}", file=file, key=key)
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not (isinstance(value, int) or (isinstance(value, float) and value.is_integer())):
+            raise SpecError(f"expected an integer, got {value!r}", file=file, key=key)
+        return int(value)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise SpecError(f"expected true or false, got {value!r}", file=file, key=key)
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise SpecError(f"expected a string, got {type(value).__name__} {value!r}", file=file, key=key)
+        return value
+    raise SpecError(f"unsupported field type {_type_name(tp)}", file=file, key=key)
+
+
+def from_table(cls, table: dict, prefix: str = "", file: str | None = None):
+    """Build the spec dataclass ``cls`` from a TOML table.
+
+    Parameters
+    ----------
+    cls : type
+        A dataclass whose fields are the valid keys.
+    table : dict
+        The parsed TOML table.
+    prefix : str
+        Dotted path of the table (for messages).
+    file : str, optional
+        Problem file name (for messages).
+
+    Raises
+    ------
+    SpecError
+        One line naming the file, the dotted key and what is valid.
+    """
+    if not isinstance(table, dict):
+        raise SpecError(f"expected a table, got {type(table).__name__}", file=file, key=prefix or None)
+    hints = typing.get_type_hints(cls)
+    flds = {f.name: f for f in fields(cls) if f.init}
+    valid = list(flds)
+    kwargs = {}
+    for key, value in table.items():
+        dotted = f"{prefix}.{key}" if prefix else key
+        if key not in flds:
+            raise SpecError(f"unknown key; {suggest_key(key, valid)}", file=file, key=dotted)
+        kwargs[key] = _convert(value, hints[key], dotted, file)
+    missing = [n for n, f in flds.items() if n not in kwargs and f.default is MISSING and f.default_factory is MISSING]
+    if missing:
+        dotted = f"{prefix}.{missing[0]}" if prefix else missing[0]
+        doc = flds[missing[0]].metadata.get("doc", "")
+        raise SpecError(f"required key is missing ({doc})", file=file, key=dotted)
+    try:
+        return cls(**kwargs)
+    except SpecError as exc:
+        key = exc.key
+        dotted = (f"{prefix}.{key}" if prefix else key) if key else (prefix or None)
+        raise SpecError(exc.message, file=file, key=dotted) from None
+
+
+def to_table(obj) -> dict:
+    """The normalised table of a spec record (defaults filled, nested records expanded)."""
+    out = {}
+    for f in fields(obj):
+        v = getattr(obj, f.name)
+        if is_dataclass(v):
+            v = to_table(v)
+        elif isinstance(v, tuple):
+            v = [to_table(x) if is_dataclass(x) else x for x in v]
+        out[f.name] = v
+    return out
+
+
+def describe_fields(cls) -> list[dict]:
+    """Key, default, unit, range and doc of every field (for docs and reports)."""
+    rows = []
+    for f in fields(cls):
+        m = f.metadata or {}
+        default = f.default if f.default is not MISSING else ("(table)" if f.default_factory is not MISSING else "(required)")
+        rows.append({"key": f.name, "default": default, "unit": m.get("unit"), "range": _bounds_text(m),
+                     "choices": m.get("choices"), "doc": m.get("doc", "")})
+    return rows
+

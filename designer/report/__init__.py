@@ -1,0 +1,1 @@
+"""Design reports: figures and the self-contained HTML / Markdown page."""

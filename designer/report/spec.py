@@ -1,0 +1,20 @@
+"""The ``[report]`` table."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from designer.problem.fields import check_params, param
+
+__all__ = ["ReportSpec"]
+
+
+@dataclass(frozen=True)
+class ReportSpec:
+    """Report options."""
+
+    title: str = param("", doc="report title (default: the problem name)")
+    dpi: int = param(110, doc="figure resolution", min=50, max=300)
+
+    def __post_init__(self):
+        check_params(self)

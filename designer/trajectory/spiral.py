@@ -1,0 +1,220 @@
+"""Spiral-writing reference trajectory (report 3.1, 4.1, Table 3.1, Fig. 3.2, 4.5).
+
+One trial (one period, 1 s by default) is::
+
+    SMART acceleration (eq. 3.1)      OD -> start of the writing region
+    constant speed (spiral writing)   the writing region (mask available)
+    maximum deceleration              -> ID, at rest
+    dwell at the ID
+    fast return to the OD             |a| = a_max, |v| <= return factor x writing speed
+    dwell at the OD                   until the period ends
+
+Positions are in tracks from the OD seed track (report footnote 1), positive
+towards the ID. The trial is repeated identically for ``J`` trials.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from designer.errors import SpecError
+from designer.problem.fields import check_params, param
+from designer.trajectory.smart import SmartSegment, design_smart
+
+__all__ = ["TrajectorySpec", "Trajectory", "build_trajectory"]
+
+
+@dataclass(frozen=True)
+class TrajectorySpec:
+    """Spiral-writing trajectory parameters (Table 3.1 defaults)."""
+
+    speed_in_s: float = param(5.0, doc="spiral writing speed", unit="in/s", gt=0)
+    accel_max_in_s2: float = param(500.0, doc="maximum acceleration of the writer head", unit="in/s^2", gt=0)
+    stroke_in: float = param(1.7, doc="effective distance from OD to ID", unit="in", gt=0)
+    track_density_tpi: float = param(100_000.0, doc="track density", unit="tracks/in", gt=0)
+    return_speed_factor: float = param(2.0, doc="maximum return speed / writing speed", gt=0)
+    dwell_id_s: float = param(0.05, doc="settling time at the ID before the return", unit="s", min=0)
+    period_s: float = param(1.0, doc="length of one trial (one spiral)", unit="s", gt=0)
+    smart_rho: float | None = param(
+        None, doc="SMART shape y_f/(v_f t_f) in [0.4, 0.6]; default: minimum acceleration distance",
+        min=0.4, max=0.6)
+
+    def __post_init__(self):
+        check_params(self)
+
+    def check_problem(self, problem) -> None:
+        """The stroke must hold the acceleration and deceleration; the moves must fit the period."""
+        build_trajectory(self, problem.ts_s)
+
+    @property
+    def track_pitch_m(self) -> float:
+        """Track pitch [m] (2.54e-7 m at 100 kTPI)."""
+        return 0.0254 / self.track_density_tpi
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A sampled trial of the spiral trajectory.
+
+    Parameters
+    ----------
+    ts_s : float
+        Sample time [s].
+    pos_track, vel_track_s, acc_track_s2 : numpy.ndarray
+        Reference position [track], velocity [track/s], acceleration
+        [track/s^2] at ``t = k ts_s``, ``k = 0..N-1``.
+    writing_mask : numpy.ndarray of bool
+        Samples inside the constant-speed writing region.
+    phases : dict
+        ``{phase: (t_start_s, t_end_s)}`` for ``acceleration, writing,
+        deceleration, dwell_id, return, dwell_od``.
+    smart : SmartSegment
+        The acceleration segment.
+    spec : TrajectorySpec
+        Parameters it was built from.
+    """
+
+    ts_s: float
+    pos_track: np.ndarray
+    vel_track_s: np.ndarray
+    acc_track_s2: np.ndarray
+    writing_mask: np.ndarray
+    phases: dict = field(compare=False)
+    smart: SmartSegment = field(compare=False)
+    spec: TrajectorySpec = field(compare=False)
+
+    @property
+    def n_samples(self) -> int:
+        """Samples per trial."""
+        return int(self.pos_track.size)
+
+    @property
+    def t_s(self) -> np.ndarray:
+        """Sample times [s]."""
+        return np.arange(self.n_samples) * self.ts_s
+
+    def phase_mask(self, phase: str) -> np.ndarray:
+        """Boolean mask of the samples of one phase (half-open intervals)."""
+        if phase not in self.phases:
+            raise SpecError(f"unknown phase '{phase}'; valid: {list(self.phases)}")
+        t0, t1 = self.phases[phase]
+        t = self.t_s
+        if phase == "writing":
+            return self.writing_mask.copy()
+        return (t >= t0 - 1e-12) & (t < t1 - 1e-12)
+
+    def repeated(self, n_trials: int) -> np.ndarray:
+        """Reference for ``n_trials`` trials stacked, shape ``(n_trials, N)``."""
+        return np.tile(self.pos_track, (int(n_trials), 1))
+
+
+def _trapezoid(distance: float, v_max: float, a_max: float):
+    """Rest-to-rest move: (t_acc, t_coast, v_peak) with |a| = a_max, |v| <= v_max."""
+    if distance <= v_max**2 / a_max:
+        v_peak = np.sqrt(distance * a_max)
+        return v_peak / a_max, 0.0, v_peak
+    t_acc = v_max / a_max
+    t_coast = (distance - v_max**2 / a_max) / v_max
+    return t_acc, t_coast, v_max
+
+
+def build_trajectory(spec: TrajectorySpec, ts_s: float) -> Trajectory:
+    """Sample one trial of the spiral trajectory.
+
+    Parameters
+    ----------
+    spec : TrajectorySpec
+        Speeds, limits, stroke and timing.
+    ts_s : float
+        Sample time [s] (the servo rate).
+
+    Returns
+    -------
+    Trajectory
+
+    Raises
+    ------
+    SpecError
+        If the stroke is shorter than the acceleration plus deceleration
+        distance, or the moves do not fit in one period.
+    """
+    tpi = spec.track_density_tpi
+    v = spec.speed_in_s * tpi  # track/s
+    amax = spec.accel_max_in_s2 * tpi  # track/s^2
+    stroke = spec.stroke_in * tpi  # track
+    smart = design_smart(v, amax, spec.smart_rho)
+    d_dec = v * v / (2 * amax)
+    writing_len = stroke - smart.y_f - d_dec
+    if writing_len <= 0:
+        raise SpecError(
+            f"stroke {spec.stroke_in} in is shorter than the acceleration + deceleration distance "
+            f"{(smart.y_f + d_dec) / tpi:.5g} in at {spec.speed_in_s} in/s and {spec.accel_max_in_s2} in/s^2",
+            key="trajectory.stroke_in",
+        )
+    t_acc = smart.t_f_s
+    t_dec0 = t_acc + writing_len / v
+    t_id = t_dec0 + v / amax
+    t_ret0 = t_id + spec.dwell_id_s
+    v_ret_max = spec.return_speed_factor * v
+    ta, tc, vp = _trapezoid(stroke, v_ret_max, amax)
+    t_ret1 = t_ret0 + 2 * ta + tc
+    if t_ret1 > spec.period_s * (1 - 1e-12):
+        raise SpecError(
+            f"the trial needs {t_ret1:.6g} s (OD->ID, dwell, return) but period_s = {spec.period_s}",
+            key="trajectory.period_s",
+        )
+    n = int(round(spec.period_s / ts_s))
+    if abs(n * ts_s - spec.period_s) > 1e-9 * spec.period_s:
+        raise SpecError(f"period_s = {spec.period_s} is not a whole number of samples at Ts = {ts_s}",
+                        key="trajectory.period_s")
+    t = np.arange(n) * ts_s
+    y = np.zeros(n)
+    vel = np.zeros(n)
+    acc = np.zeros(n)
+
+    m = t < t_acc
+    y[m], vel[m], acc[m] = smart.evaluate(t[m])
+    m = (t >= t_acc) & (t < t_dec0)
+    y[m] = smart.y_f + v * (t[m] - t_acc)
+    vel[m] = v
+    writing = m.copy()
+    m = (t >= t_dec0) & (t < t_id)
+    tau = t[m] - t_dec0
+    y_dec0 = smart.y_f + writing_len
+    y[m] = y_dec0 + v * tau - 0.5 * amax * tau**2
+    vel[m] = v - amax * tau
+    acc[m] = -amax
+    m = (t >= t_id) & (t < t_ret0)
+    y[m] = stroke
+    # Return: accelerate towards the OD (negative), coast, decelerate.
+    t1, t2 = t_ret0 + ta, t_ret0 + ta + tc
+    m = (t >= t_ret0) & (t < t1)
+    tau = t[m] - t_ret0
+    y[m] = stroke - 0.5 * amax * tau**2
+    vel[m] = -amax * tau
+    acc[m] = -amax
+    m = (t >= t1) & (t < t2)
+    tau = t[m] - t1
+    y1 = stroke - 0.5 * amax * ta**2
+    y[m] = y1 - vp * tau
+    vel[m] = -vp
+    m = (t >= t2) & (t < t_ret1)
+    tau = t[m] - t2
+    y2 = y1 - vp * tc
+    y[m] = y2 - vp * tau + 0.5 * amax * tau**2
+    vel[m] = -vp + amax * tau
+    acc[m] = amax
+    # t >= t_ret1: at the OD (y = 0), already zero.
+    phases = {
+        "acceleration": (0.0, t_acc),
+        "writing": (t_acc, t_dec0),
+        "deceleration": (t_dec0, t_id),
+        "dwell_id": (t_id, t_ret0),
+        "return": (t_ret0, t_ret1),
+        "dwell_od": (t_ret1, n * ts_s),
+    }
+    for arr in (y, vel, acc, writing):
+        arr.setflags(write=False)
+    return Trajectory(ts_s, y, vel, acc, writing, phases, smart, spec)
