@@ -26,8 +26,8 @@ def frozen_array(x, dtype=float, ndim: int | None = None, name: str = "array") -
     """
     arr = np.array(x, dtype=dtype, copy=True)
     if ndim is not None:
-        if ndim == 2 and arr.size == 0:
-            arr = arr.reshape((arr.shape[0] if arr.ndim >= 1 else 0, 0)) if arr.ndim else arr.reshape(0, 0)
+        if ndim == 2 and arr.size == 0 and arr.ndim != 2:
+            arr = arr.reshape(0, 0)
         if arr.ndim != ndim:
             raise SpecError(f"{name} must be {ndim}-D, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):

@@ -80,7 +80,7 @@ class Fir:
         """Causal filtering (no preview) of ``x`` from zero state."""
         import scipy.signal as sig
 
-        return sig.lfilter(self.taps, [1.0], np.asarray(x, float), axis=axis)
+        return sig.lfilter(np.array(self.taps), [1.0], np.asarray(x, float), axis=axis)
 
     def __mul__(self, other: "Fir") -> "Fir":
         if not isinstance(other, Fir):

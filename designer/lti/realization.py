@@ -93,11 +93,12 @@ def sos_to_ss(sos) -> StateSpace:
     if sos.delay_samples:
         blocks.append(delay_ss(sos.delay_samples, sos.ts_s))
     for b0, b1, b2, a0, a1, a2 in sos.sections:
-        # (b0 + b1 z^-1 + b2 z^-2)/(1 + a1 z^-1 + a2 z^-2) = (b0 z^2 + b1 z + b2)/(z^2 + a1 z + a2)
-        if a2 == 0 and b2 == 0:
-            blocks.append(section_ss([b0, b1], [1.0, a1], sos.ts_s))
-        else:
-            blocks.append(section_ss([b0, b1, b2], [1.0, a1, a2], sos.ts_s))
+        # (b0 + b1 z^-1 + b2 z^-2)/(1 + a1 z^-1 + a2 z^-2) = (b0 z^2 + b1 z + b2)/(z^2 + a1 z + a2);
+        # common roots at z = 0 (trailing zeros of both) cancel before realising.
+        num, den = [b0, b1, b2], [1.0, a1, a2]
+        while len(den) > 1 and den[-1] == 0.0 and num[-1] == 0.0:
+            num, den = num[:-1], den[:-1]
+        blocks.append(section_ss(num, den, sos.ts_s))
     ss = series(*blocks) if len(blocks) > 1 else blocks[0]
     return ss.renamed(inputs=("u",), outputs=("y",), name=sos.name)
 
@@ -113,30 +114,7 @@ def zpk_to_ss(zpk) -> StateSpace:
         return sos_to_ss(zpk.to_sos())
     if zpk.zeros.size > zpk.poles.size:
         raise SpecError(f"improper continuous system {zpk}")
-    poles = _split(zpk.poles)
-    zeros = _split(zpk.zeros)
-    # Assign zero factors (deg 1 or 2) to pole factors with room, nearest first.
-    sections = []
-    zeros_left = sorted(zeros, key=lambda f: -len(f))
-    for pf in sorted(poles, key=lambda f: -len(f)):
-        room = len(pf)
-        assigned = []
-        while zeros_left and room > 0:
-            # Nearest zero factor that fits.
-            best = None
-            for i, zf in enumerate(zeros_left):
-                if len(zf) <= room:
-                    dist = min(abs(zz - pp) for zz in zf for pp in pf)
-                    if best is None or dist < best[0]:
-                        best = (dist, i)
-            if best is None:
-                break
-            zf = zeros_left.pop(best[1])
-            assigned += zf
-            room -= len(zf)
-        sections.append((assigned, pf))
-    if zeros_left:
-        raise SpecError("could not pair zeros with poles (improper remainder)")
+    sections = pair_roots(zpk.zeros, zpk.poles)
     blocks = []
     gain = zpk.gain
     for zf, pf in sections:
@@ -151,7 +129,7 @@ def zpk_to_ss(zpk) -> StateSpace:
 
 
 def _split(roots) -> list[list[complex]]:
-    """Group roots into conjugate pairs and single real roots."""
+    """Group roots into conjugate pairs, pairs of real roots, and at most one single real root."""
     r = [complex(x) for x in roots]
     out: list[list[complex]] = []
     used = [False] * len(r)
@@ -170,9 +148,45 @@ def _split(roots) -> list[list[complex]]:
         used[i] = used[j] = True
         out.append([x, r[j]])
     reals.sort(key=lambda x: x.real)
-    # Pair real roots two by two (second-order blocks with real poles).
     while len(reals) >= 2:
         out.append([reals.pop(0), reals.pop(0)])
     if reals:
         out.append([reals.pop()])
     return out
+
+
+def pair_roots(zeros, poles) -> list[tuple[list[complex], list[complex]]]:
+    """Pair zero groups with pole groups into proper sections of order <= 2.
+
+    Poles form conjugate pairs / real pairs (at most one single); zero groups
+    are assigned largest first (complex pairs before real zeros), each to the
+    nearest pole group with room, so every section satisfies
+    ``deg(num) <= deg(den)`` whenever ``len(zeros) <= len(poles)``.
+
+    Returns
+    -------
+    list of (zero group, pole group)
+    """
+    pgroups = _split(poles)
+    zgroups = sorted(_split(zeros), key=lambda g: -len(g))
+    if len(zeros) > len(poles):
+        raise SpecError("more zeros than poles: the system is improper")
+    # Real zero pairs may be split when only single slots are left.
+    assigned: list[list[complex]] = [[] for _ in pgroups]
+    queue = list(zgroups)
+    while queue:
+        zg = queue.pop(0)
+        best = None
+        for i, pg in enumerate(pgroups):
+            room = len(pg) - len(assigned[i])
+            if room >= len(zg):
+                dist = min(abs(zz - pp) for zz in zg for pp in pg)
+                if best is None or dist < best[0]:
+                    best = (dist, i)
+        if best is None:
+            if len(zg) == 2 and zg[0].imag == 0:
+                queue = [[zg[0]], [zg[1]]] + queue
+                continue
+            raise SpecError("could not pair zeros with poles into proper sections")
+        assigned[best[1]] += zg
+    return [(assigned[i], pg) for i, pg in enumerate(pgroups)]

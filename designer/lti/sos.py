@@ -73,22 +73,30 @@ class Sos:
         ``scipy.signal.zpk2sos`` pads missing zeros at ``z = 0``, which would
         drop the delay; here the padding is undone by ``delay_samples``.
         """
-        import scipy.signal as sig
+        from designer.lti.realization import pair_roots
 
         if zpk.ts_s is None:
             raise SpecError("Sos.from_zpk needs a discrete Zpk")
-        nz, npole = zpk.zeros.size, zpk.poles.size
-        if nz == 0 and npole == 0:
-            sec = np.array([[zpk.gain, 0, 0, 1, 0, 0]])
-            return Sos(sec, zpk.ts_s, 0, zpk.name)
-        # In powers of z^-1: H = k z^(nz-np) prod(1 - z_i/z) / prod(1 - p_i/z).
-        z = np.concatenate([zpk.zeros, np.zeros(max(0, npole - nz))])
-        p = np.concatenate([zpk.poles, np.zeros(max(0, nz - npole))])
-        sec = sig.zpk2sos(z, p, zpk.gain, pairing="nearest")
-        # zpk2sos with equal counts returns sections whose z^-1 form equals
-        # k prod(1 - z_i z^-1)/prod(1 - p_i z^-1), i.e. H * z^(np - nz).
-        delay = npole - nz
-        return Sos(sec, zpk.ts_s, delay, zpk.name)
+        # Each section is (zero group)/(pole group) in z with deg(num) <= deg(den);
+        # written in z^-1 its numerator starts with deg(den) - deg(num) zeros,
+        # which is how the delay (relative degree) is kept: sosfilt never drops
+        # them, and the cascade has exactly n_poles states (no padding states).
+        rows = []
+        for zg, pg in pair_roots(zpk.zeros, zpk.poles):
+            g, k = len(pg), len(zg)
+            num = np.real(np.poly(zg)) if k else np.array([1.0])
+            den = np.real(np.poly(pg))
+            b = np.zeros(3)
+            b[g - k:g - k + k + 1] = num
+            a = np.zeros(3)
+            a[: g + 1] = den
+            rows.append((max(abs(p) for p in pg), np.concatenate([b, a])))
+        if not rows:
+            return Sos(np.array([[zpk.gain, 0, 0, 1, 0, 0]]), zpk.ts_s, 0, zpk.name)
+        rows.sort(key=lambda t: t[0])  # poles nearest the unit circle last (as scipy)
+        sec = np.array([r for _, r in rows])
+        sec[0, :3] *= zpk.gain
+        return Sos(sec, zpk.ts_s, 0, zpk.name)
 
     def to_zpk(self):
         """Exact :class:`~designer.lti.zpk.Zpk` (delay included as poles at 0)."""
@@ -134,7 +142,7 @@ class Sos:
         import scipy.signal as sig
 
         x = np.asarray(x, dtype=float)
-        y = sig.sosfilt(self.sections, x, axis=axis)
+        y = sig.sosfilt(np.array(self.sections), x, axis=axis)  # scipy needs a writable buffer
         d = self.delay_samples
         if d:
             y = np.moveaxis(y, axis, -1)
@@ -168,26 +176,17 @@ class Sos:
 
 
 def _section_roots(b0, b1, b2, a0, a1, a2):
-    """Roots in z of one section written as (b0 z^2 + b1 z + b2)/(z^2 + a1 z + a2)."""
+    """Zeros, poles and gain in z of one section, ``(b0 z^2 + b1 z + b2) / (a0 z^2 + a1 z + a2)``.
+
+    Leading zero numerator coefficients lower the numerator degree (the delay
+    inside the section); roots at the origin of both polynomials are returned
+    and cancelled by the caller.
+    """
     num = np.array([b0, b1, b2], dtype=float)
     den = np.array([a0, a1, a2], dtype=float)
-    # Leading-coefficient zeros mean roots at infinity in z^-1 form -> roots
-    # at the origin in z form are explicit: (b1 z + b2) z^0 ... handle by the
-    # degree of each polynomial in z^-1 taken as 2.
-    k = 1.0
-    zeros: list = []
-    poles: list = []
-    if np.any(num != 0):
-        lead = np.flatnonzero(num)[0]
-        k *= num[lead]
-        zeros += list(np.roots(num[lead:]))
-        # b0 = 0 means (b1 z + b2) / z^2 ... : a zero "at infinity" in z form
-        # equals an extra pole at the origin.
-        poles += [0.0] * lead
-    else:
-        k = 0.0
-    lead_a = np.flatnonzero(den)[0]
-    k /= den[lead_a]
-    poles += list(np.roots(den[lead_a:]))
-    zeros += [0.0] * lead_a
-    return zeros, poles, k
+    nz = np.flatnonzero(num)
+    if nz.size == 0:
+        return [], list(np.roots(den)), 0.0
+    zeros = list(np.roots(num[nz[0]:]))
+    poles = list(np.roots(den))
+    return zeros, poles, num[nz[0]] / den[0]

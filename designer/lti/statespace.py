@@ -69,9 +69,11 @@ class StateSpace:
             raise SpecError(f"A must be square, got shape {a.shape}")
         d = np.atleast_2d(np.array(self.d, dtype=float))
         p, m = d.shape
-        b = np.array(self.b, dtype=float).reshape(n, m) if np.size(self.b) or n == 0 or m == 0 else None
-        if b is None or b.shape != (n, m):
-            raise SpecError(f"B must have shape ({n}, {m}) to match A {a.shape} and D {d.shape}")
+        b = np.array(self.b, dtype=float)
+        if b.size == n * m:
+            b = b.reshape(n, m)
+        if b.shape != (n, m):
+            raise SpecError(f"B must have shape ({n}, {m}) to match A {a.shape} and D {d.shape}, got {b.shape}")
         c = np.array(self.c, dtype=float)
         if c.size == 0:
             c = np.zeros((p, n))
@@ -287,14 +289,18 @@ def append(*systems: StateSpace, name: str = "") -> StateSpace:
     ts = systems[0].ts_s
     for s in systems[1:]:
         ts = check_same_ts(ts, s.ts_s, "systems to append")
-    import scipy.linalg as sla
-
-    a = sla.block_diag(*[s.a for s in systems]) if any(s.n_states for s in systems) else np.zeros((0, 0))
-    n = a.shape[0]
-    b = sla.block_diag(*[s.b.reshape(s.n_states, s.n_inputs) for s in systems]).reshape(n, -1)
-    c = sla.block_diag(*[s.c.reshape(s.n_outputs, s.n_states) for s in systems])
-    c = c.reshape(sum(s.n_outputs for s in systems), n)
-    d = sla.block_diag(*[s.d for s in systems])
+    n = sum(s.n_states for s in systems)
+    m = sum(s.n_inputs for s in systems)
+    p = sum(s.n_outputs for s in systems)
+    a, b, c, d = np.zeros((n, n)), np.zeros((n, m)), np.zeros((p, n)), np.zeros((p, m))
+    i = j = k = 0
+    for s in systems:
+        ni, mi, pi = s.n_states, s.n_inputs, s.n_outputs
+        a[i:i + ni, i:i + ni] = s.a
+        b[i:i + ni, j:j + mi] = s.b
+        c[k:k + pi, i:i + ni] = s.c
+        d[k:k + pi, j:j + mi] = s.d
+        i, j, k = i + ni, j + mi, k + pi
     ins = sum((s.input_names for s in systems), ())
     outs = sum((s.output_names for s in systems), ())
     if len(set(ins)) != len(ins):

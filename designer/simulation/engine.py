@@ -1,0 +1,220 @@
+"""Fast closed-loop simulation of a plant and a controller (report Fig. 3.21, 4.6).
+
+The loop is simulated as two state-space parts joined by the plant command,
+sample by sample in a numba-compiled kernel::
+
+    y[k]  = C_p x_p[k]                        (plant strictly proper: no feedthrough)
+    m[k]  = y[k] + d[k] + n[k]
+    o[k]  = C_c x_c[k] + D_c [r[k]; m[k]]     (o[0] = i, the plant command; others monitored)
+    i_s   = clip(i, -i_max, i_max)            (optional actuator saturation: the nonlinear path)
+    x_c  <- A_c x_c + B_c [r[k]; m[k]]
+    x_p  <- A_p x_p + B_p (i_s + w[k])
+
+Both state matrices are stored sparse (CSR): the plant is block diagonal
+(modal) and the controller a cascade of second-order blocks, so the cost per
+sample is close to one multiply-add per non-zero, the physical limit
+(see ``benchmarks/simulator.py``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from designer.errors import SpecError
+from designer.lti._common import check_same_ts
+from designer.lti.statespace import StateSpace
+
+__all__ = ["LoopSimulator", "LoopResponse"]
+
+_KERNEL = None
+
+
+def _kernel():
+    """Compile (once per process; cached on disk) the per-sample loop."""
+    global _KERNEL
+    if _KERNEL is not None:
+        return _KERNEL
+    from numba import njit
+
+    @njit(cache=True, fastmath=False, nogil=True)
+    def run(ap_ptr, ap_idx, ap_val, bp, cp_idx, cp_val,
+            ac_ptr, ac_idx, ac_val, bc_r, bc_m, cc, dc_r, dc_m,
+            r, w, d, n, i_max, xp, xc, y_out, m_out, i_out, o_out):
+        n_samples = r.shape[0]
+        npl = xp.shape[0]
+        nct = xc.shape[0]
+        n_o = cc.shape[0]
+        xp_new = np.empty(npl)
+        xc_new = np.empty(nct)
+        for k in range(n_samples):
+            y = 0.0
+            for j in range(cp_idx.shape[0]):
+                y += cp_val[j] * xp[cp_idx[j]]
+            m = y + d[k] + n[k]
+            rk = r[k]
+            for o in range(n_o):
+                v = dc_r[o] * rk + dc_m[o] * m
+                for j in range(nct):
+                    v += cc[o, j] * xc[j]
+                o_out[o, k] = v
+            i_cmd = o_out[0, k]
+            if i_max > 0.0:
+                if i_cmd > i_max:
+                    i_cmd = i_max
+                elif i_cmd < -i_max:
+                    i_cmd = -i_max
+            for row in range(nct):
+                acc = bc_r[row] * rk + bc_m[row] * m
+                for p in range(ac_ptr[row], ac_ptr[row + 1]):
+                    acc += ac_val[p] * xc[ac_idx[p]]
+                xc_new[row] = acc
+            u_p = i_cmd + w[k]
+            for row in range(npl):
+                acc = bp[row] * u_p
+                for p in range(ap_ptr[row], ap_ptr[row + 1]):
+                    acc += ap_val[p] * xp[ap_idx[p]]
+                xp_new[row] = acc
+            for row in range(nct):
+                xc[row] = xc_new[row]
+            for row in range(npl):
+                xp[row] = xp_new[row]
+            y_out[k] = y
+            m_out[k] = m
+            i_out[k] = i_cmd
+
+    _KERNEL = run
+    return run
+
+
+def _csr(a: np.ndarray):
+    import scipy.sparse as sp
+
+    m = sp.csr_matrix(np.asarray(a, float))
+    m.eliminate_zeros()
+    return (np.ascontiguousarray(m.indptr, dtype=np.int64), np.ascontiguousarray(m.indices, dtype=np.int64),
+            np.ascontiguousarray(m.data, dtype=np.float64))
+
+
+@dataclass(frozen=True)
+class LoopResponse:
+    """Signals of one simulated trial (all length N, sample time ``ts_s``).
+
+    Parameters
+    ----------
+    y_track : numpy.ndarray
+        True head position ``y`` [track] (before the output disturbance).
+    m_track : numpy.ndarray
+        Measured position ``m = y + d + n`` [track].
+    i_a : numpy.ndarray
+        Plant command after saturation [A] (``w`` not included).
+    monitored : dict
+        Other controller outputs by name (e.g. ``u``, ``c``, ``ustar``).
+    ts_s : float
+        Sample time [s].
+    """
+
+    y_track: np.ndarray
+    m_track: np.ndarray
+    i_a: np.ndarray
+    monitored: dict = field(default_factory=dict)
+    ts_s: float = 0.0
+
+    def error_track(self, reference_track: np.ndarray) -> np.ndarray:
+        """True tracking error ``y_d - y`` [track]."""
+        return np.asarray(reference_track) - self.y_track
+
+
+class LoopSimulator:
+    """Simulator of one plant and one controller (built once, run per trial).
+
+    Parameters
+    ----------
+    plant : StateSpace
+        Discrete SISO plant, strictly proper (``D = 0``), input current [A],
+        output position [track].
+    controller : StateSpace
+        Inputs ``("r", "m")``, first output the plant command ``"i"``.
+    i_max_a : float, optional
+        Actuator current limit [A] (saturation); ``None`` for a linear loop.
+    monitor : tuple of str
+        Controller outputs to record besides ``i``.
+    """
+
+    def __init__(self, plant: StateSpace, controller: StateSpace, i_max_a: float | None = None,
+                 monitor: tuple[str, ...] = ()):
+        self.ts_s = check_same_ts(plant.ts_s, controller.ts_s, "plant and controller")
+        if self.ts_s is None:
+            raise SpecError("LoopSimulator needs discrete systems")
+        if plant.n_inputs != 1 or plant.n_outputs != 1:
+            raise SpecError(f"plant must be SISO, got {plant.n_outputs}x{plant.n_inputs}")
+        if np.any(plant.d != 0):
+            raise SpecError("plant must be strictly proper (D = 0) for a loop without algebraic coupling")
+        if "i" not in controller.output_names or set(controller.input_names) != {"r", "m"}:
+            raise SpecError(f"controller must map (r, m) to i; got inputs {controller.input_names}, "
+                            f"outputs {controller.output_names}")
+        if i_max_a is not None and not i_max_a > 0:
+            raise SpecError(f"i_max_a must be positive, got {i_max_a}")
+        self.plant = plant
+        self.controller = controller
+        self.i_max_a = i_max_a
+        self.monitor = tuple(monitor)
+        outs = ("i",) + self.monitor
+        k = controller.select(inputs=["r", "m"], outputs=list(outs))
+        self._ap = _csr(plant.a)
+        self._bp = np.ascontiguousarray(plant.b[:, 0])
+        cp = plant.c[0]
+        nz = np.flatnonzero(cp)
+        self._cp = (np.ascontiguousarray(nz, dtype=np.int64), np.ascontiguousarray(cp[nz]))
+        self._ac = _csr(k.a)
+        self._bc_r = np.ascontiguousarray(k.b[:, 0])
+        self._bc_m = np.ascontiguousarray(k.b[:, 1])
+        self._cc = np.ascontiguousarray(k.c)
+        self._dc_r = np.ascontiguousarray(k.d[:, 0])
+        self._dc_m = np.ascontiguousarray(k.d[:, 1])
+
+    @property
+    def nnz_per_sample(self) -> int:
+        """Multiply-adds per sample (non-zeros touched), for the cost model."""
+        return int(self._ap[2].size + self._bp.size + self._cp[0].size + self._ac[2].size
+                   + 2 * self._bc_r.size + self._cc.size + 2 * self._dc_r.size)
+
+    def run(self, r_track, w_a=None, d_track=None, n_track=None) -> LoopResponse:
+        """Simulate one trial from zero initial state.
+
+        Parameters
+        ----------
+        r_track : array_like
+            Loop reference (the ZPET / ILC output) [track], length N.
+        w_a : array_like, optional
+            Input force disturbance [A] (default zeros).
+        d_track : array_like, optional
+            Output disturbance ``eta + nu`` [track].
+        n_track : array_like, optional
+            Sensor noise [track].
+        """
+        r = np.ascontiguousarray(r_track, dtype=float)
+        if r.ndim != 1:
+            raise SpecError("r_track must be 1-D")
+        n_s = r.size
+        sig = []
+        for name, x in (("w_a", w_a), ("d_track", d_track), ("n_track", n_track)):
+            if x is None:
+                sig.append(np.zeros(n_s))
+            else:
+                x = np.ascontiguousarray(x, dtype=float)
+                if x.shape != r.shape:
+                    raise SpecError(f"{name} has shape {x.shape}, expected {r.shape}")
+                sig.append(x)
+        xp = np.zeros(self.plant.n_states)
+        xc = np.zeros(self.controller.n_states)
+        y = np.empty(n_s)
+        m = np.empty(n_s)
+        i = np.empty(n_s)
+        o = np.empty((1 + len(self.monitor), n_s))
+        _kernel()(*self._ap, self._bp, *self._cp, *self._ac, self._bc_r, self._bc_m, self._cc,
+                  self._dc_r, self._dc_m, r, sig[0], sig[1], sig[2],
+                  float(self.i_max_a or 0.0), xp, xc, y, m, i, o)
+        mon = {name: o[1 + k] for k, name in enumerate(self.monitor)}
+        return LoopResponse(y, m, i, mon, self.ts_s)

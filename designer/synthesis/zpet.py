@@ -1,0 +1,219 @@
+"""Zero Phase Error Tracking feedforward and the E-filter (report 3.4, eq. 3.28-3.32).
+
+For a stable closed loop ``G_closed(z^-1) = z^-d B^-(z^-1) B^+(z^-1) / A_c(z^-1)``
+(eq. 3.29), with ``B^-`` the uncancellable zeros (outside the unit circle or
+too near it) and ``B^+`` the cancellable ones, the ZPET controller is
+(eq. 3.30)::
+
+    G_ZPET(z^-1) = z^d A_c(z^-1) B^-(z) / (B^+(z^-1) B^-(1)^2)
+
+so that ``G_ZPET G_closed = B^-(z^-1) B^-(z) / B^-(1)^2`` (eq. 3.31): zero phase
+at every frequency and unit DC gain. ``G_ZPET`` needs ``d + s`` samples of
+preview (``s`` = order of ``B^-``); it is stored as a causal filter plus that
+preview (Fig. 3.17), i.e. the DSP feeds ``y_d(k + d + s)`` into
+``z^-(d+s) G_ZPET``.
+
+In ZPK form (``G_closed = k prod(z - z_i) / prod(z - p_i)``) the causal part is::
+
+    C(z) = prod_unc(1 - z_u z) prod(z - p_i) / (k prod_unc(1 - z_u)^2 prod_canc(z - z_c) z^(d + 2 s))
+
+The E-filter (eq. 3.32), ``(beta + z^-1)(beta + z) / (1 + beta)^2``, is a
+zero-phase FIR with one sample of preview. Its response is
+``(1 + beta^2 + 2 beta cos w) / (1 + beta)^2``: for ``beta < 0`` it rises with
+frequency and extends the bandwidth of ``G_overall`` (the behaviour of
+Fig. 3.18); for ``0 < beta < 1`` it would narrow it. ``beta = 2 sqrt(2) - 3``
+makes ``G_overall`` maximally flat at DC for ``B^- = 1 + z^-1``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from designer.errors import SpecError
+from designer.lti.noncausal import Fir, Noncausal
+from designer.lti.statespace import StateSpace, interconnect
+from designer.lti.zpk import Zpk
+from designer.problem.fields import check_params, param
+
+__all__ = ["ZpetSpec", "ZpetDesign", "zpet_design", "efilter", "nominal_closed_loop", "closed_loop_zpk",
+           "MAXFLAT_BETA"]
+
+#: E-filter parameter making ``cos^2(w/2) E(w)`` maximally flat at DC.
+MAXFLAT_BETA = 2 * np.sqrt(2) - 3
+
+
+@dataclass(frozen=True)
+class ZpetSpec:
+    """ZPET feedforward options (the ``[zpet]`` table)."""
+
+    zero_radius_max: float = param(
+        0.95, doc="zeros of G_closed with |z| at or above this are uncancellable (B^-)", gt=0, max=1.0)
+    use_efilter: bool = param(True, doc="cascade the E-filter of eq. 3.32")
+    beta_e: float | None = param(
+        None, doc="E-filter parameter in (-1, 1); default 2 sqrt(2) - 3 (maximally flat)", gt=-1.0, lt=1.0)
+    model: Literal["nominal", "full"] = param(
+        "nominal", doc="closed loop inverted: nominal G_n G_PD/(1 + G_n G_PD) (eq. 3.28) or the full-plant loop")
+
+    def __post_init__(self):
+        check_params(self)
+
+
+@dataclass(frozen=True)
+class ZpetDesign:
+    """A ZPET feedforward design.
+
+    Parameters
+    ----------
+    closed : Zpk
+        The closed loop it inverts.
+    zpet : Noncausal
+        ``G_ZPET`` as causal part + ``preview_samples = d + s``.
+    efilter : Noncausal or None
+        The E-filter (eq. 3.32), if used.
+    uncancelled_zeros, cancelled_zeros : numpy.ndarray
+        The split of eq. 3.29.
+    relative_degree : int
+        ``d`` of eq. 3.29.
+    overall_fir : Fir
+        ``B^-(z^-1) B^-(z) / B^-(1)^2`` (eq. 3.31) as a zero-phase FIR.
+    """
+
+    closed: Zpk
+    zpet: Noncausal
+    efilter: Noncausal | None
+    uncancelled_zeros: np.ndarray
+    cancelled_zeros: np.ndarray
+    relative_degree: int
+    overall_fir: Fir
+    zero_radius_max: float = field(default=0.95)
+
+    @property
+    def preview_samples(self) -> int:
+        """Total preview of the feedforward (ZPET plus E-filter)."""
+        return self.zpet.preview_samples + (self.efilter.preview_samples if self.efilter else 0)
+
+    def feedforward(self) -> Noncausal:
+        """The whole feedforward filter (ZPET then E-filter)."""
+        return self.zpet.then(self.efilter) if self.efilter is not None else self.zpet
+
+    def apply(self, y_d_track: np.ndarray) -> np.ndarray:
+        """Loop reference ``r = G_E G_ZPET y_d`` over a finite record (preview from the record's future)."""
+        r = self.zpet.apply(y_d_track, pad="edge")
+        if self.efilter is not None:
+            r = self.efilter.apply(r, pad="edge")
+        return r
+
+    def overall_freqresp(self, f_hz, with_efilter: bool = True) -> np.ndarray:
+        """``G_overall`` (eq. 3.31), optionally times the E-filter (Fig. 3.18)."""
+        h = self.zpet.freqresp(f_hz) * self.closed.freqresp(f_hz)
+        if with_efilter and self.efilter is not None:
+            h = h * self.efilter.freqresp(f_hz)
+        return h
+
+    def export_filters(self) -> dict:
+        """Filters for the coefficient file."""
+        out = {"zpet": self.zpet}
+        if self.efilter is not None:
+            out["efilter"] = self.efilter
+        return out
+
+
+def efilter(beta: float, ts_s: float) -> Noncausal:
+    """E-filter ``(beta + z^-1)(beta + z) / (1 + beta)^2`` (eq. 3.32), preview 1 sample."""
+    if not -1 < beta < 1:
+        raise SpecError(f"beta_e must be in (-1, 1), got {beta}")
+    taps = np.array([beta, 1 + beta * beta, beta]) / (1 + beta) ** 2
+    return Noncausal(Fir(taps, ts_s), 1, name="E-filter")
+
+
+def zpet_design(closed: Zpk, zero_radius_max: float = 0.95, beta_e: float | None = None,
+                use_efilter: bool = True) -> ZpetDesign:
+    """ZPET feedforward for a stable closed loop (eq. 3.29-3.31).
+
+    Parameters
+    ----------
+    closed : Zpk
+        Discrete closed loop from the loop reference to the output; must be stable.
+    zero_radius_max : float
+        Zeros with ``|z| >= zero_radius_max`` go into ``B^-`` (uncancellable).
+    beta_e : float, optional
+        E-filter parameter; default :data:`MAXFLAT_BETA`.
+    use_efilter : bool
+        Cascade the E-filter.
+
+    Raises
+    ------
+    SpecError
+        If the closed loop is not discrete and stable.
+    """
+    if closed.ts_s is None:
+        raise SpecError("ZPET needs a discrete closed loop")
+    if closed.poles.size and np.max(np.abs(closed.poles)) >= 1:
+        raise SpecError(f"ZPET needs a stable closed loop (max pole radius {np.max(np.abs(closed.poles)):.6g})")
+    ts = closed.ts_s
+    z = closed.zeros
+    unc_mask = np.abs(z) >= zero_radius_max
+    unc, canc = z[unc_mask], z[~unc_mask]
+    d = closed.relative_degree
+    s = unc.size
+    # prod_unc (1 - z_u z): roots at 1/z_u (a zero exactly at 0 cannot be uncancellable: |0| < r_max).
+    refl = 1.0 / unc
+    lead = np.real(np.prod(-unc)) if s else 1.0  # prod(1 - z_u z) = prod(-z_u) prod(z - 1/z_u)
+    b1 = np.real(np.prod(1.0 - unc)) if s else 1.0
+    if s and abs(b1) < 1e-12:
+        raise SpecError("B^-(1) = 0: an uncancellable zero at z = 1 makes ZPET undefined")
+    zeros = np.concatenate([closed.poles, refl])
+    poles = np.concatenate([canc, np.zeros(d + 2 * s)])
+    gain = lead / (closed.gain * b1 * b1)
+    causal = Zpk(zeros, poles, gain, ts, "z^-(d+s) G_ZPET")
+    zp = Noncausal(causal, d + s, name="G_ZPET")
+    # eq. 3.31 as a zero-phase FIR: B^-(z^-1) B^-(z) / B^-(1)^2
+    bm = np.real(np.poly(unc)) if s else np.array([1.0])  # z^s B^-(z^-1) coefficients (monic in z)
+    taps = np.convolve(bm, bm[::-1]) / (b1 * b1)
+    overall = Fir(taps, ts, s, "G_overall")
+    ef = efilter(MAXFLAT_BETA if beta_e is None else beta_e, ts) if use_efilter else None
+    return ZpetDesign(closed, zp, ef, unc, canc, d, overall, zero_radius_max)
+
+
+def closed_loop_zpk(ss: StateSpace, input: str = "r", output: str = "y", cancel_tol: float = 1e-9) -> Zpk:
+    """SISO ZPK of a discrete state-space map (poles: eigenvalues; zeros: transmission zeros).
+
+    The zeros are the finite generalised eigenvalues of the Rosenbrock pencil
+    ``[[A, B], [C, D]] - z [[I, 0], [0, 0]]``; the gain is fitted at one
+    frequency. Exactly cancelling pole/zero pairs are removed.
+    """
+    import scipy.linalg as sla
+
+    sub = ss.select(inputs=[input], outputs=[output])
+    a, b, c, dd = sub.a, sub.b, sub.c, sub.d
+    n = a.shape[0]
+    big = np.block([[a, b], [c, dd]])
+    e = np.zeros_like(big)
+    e[:n, :n] = np.eye(n)
+    w = sla.eigvals(big, e)
+    zeros = w[np.isfinite(w) & (np.abs(w) < 1e8)]
+    poles = np.linalg.eigvals(a)
+    unit = Zpk(zeros, poles, 1.0, ss.ts_s)
+    f0 = 0.01 / ss.ts_s
+    k = sub.siso_freqresp([f0])[0] / unit.freqresp([f0])[0]
+    return Zpk(zeros, poles, float(np.real(k)), ss.ts_s).cancel(cancel_tol)
+
+
+def nominal_closed_loop(gn: Zpk, pd: Zpk) -> Zpk:
+    """``G_closed = G_n G_PD / (1 + G_n G_PD)`` (eq. 3.28) in exact ZPK form.
+
+    The zeros are those of ``G_n G_PD`` (unity feedback moves only poles); the
+    poles are the eigenvalues of the cascade realisation of the loop, which
+    are more accurate than polynomial roots for poles clustered near ``z = 1``.
+    """
+    loop = (gn * pd).cancel(0.0)
+    g = loop.to_ss().renamed(inputs=("e",), outputs=("y",))
+    cl = interconnect([g], {"e": ["r", "-y"]}, ["r"], ["y"])
+    poles = np.linalg.eigvals(cl.a)
+    # leading coefficient of den + num is 1 (strictly proper loop), so the gain is the loop gain
+    if loop.relative_degree < 1:
+        raise SpecError("nominal_closed_loop expects a strictly proper loop G_n G_PD")
+    return Zpk(loop.zeros, poles, loop.gain, gn.ts_s, "G_closed")
