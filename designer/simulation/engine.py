@@ -39,7 +39,7 @@ def _kernel():
     from numba import njit
 
     @njit(cache=True, fastmath=False, nogil=True)
-    def run(ap_ptr, ap_idx, ap_val, bp, cp_idx, cp_val,
+    def run(ap_ptr, ap_idx, ap_val, bp, bw, cp_idx, cp_val,
             ac_ptr, ac_idx, ac_val, bc_r, bc_m, cc, dc_r, dc_m,
             r, w, d, n, i_max, xp, xc, y_out, m_out, i_out, o_out):
         n_samples = r.shape[0]
@@ -70,9 +70,9 @@ def _kernel():
                 for p in range(ac_ptr[row], ac_ptr[row + 1]):
                     acc += ac_val[p] * xc[ac_idx[p]]
                 xc_new[row] = acc
-            u_p = i_cmd + w[k]
+            wk = w[k]
             for row in range(npl):
-                acc = bp[row] * u_p
+                acc = bp[row] * i_cmd + bw[row] * wk
                 for p in range(ap_ptr[row], ap_ptr[row + 1]):
                     acc += ap_val[p] * xp[ap_idx[p]]
                 xp_new[row] = acc
@@ -132,8 +132,9 @@ class LoopSimulator:
     Parameters
     ----------
     plant : StateSpace
-        Discrete SISO plant, strictly proper (``D = 0``), input current [A],
-        output position [track].
+        Discrete plant, strictly proper (``D = 0``), output position [track];
+        one input (the current ``i + w`` [A]) or two inputs ``("i", "w")``
+        (e.g. a multirate plant from :func:`~designer.simulation.loop.multirate_plant`).
     controller : StateSpace
         Inputs ``("r", "m")``, first output the plant command ``"i"``.
     i_max_a : float, optional
@@ -147,8 +148,9 @@ class LoopSimulator:
         self.ts_s = check_same_ts(plant.ts_s, controller.ts_s, "plant and controller")
         if self.ts_s is None:
             raise SpecError("LoopSimulator needs discrete systems")
-        if plant.n_inputs != 1 or plant.n_outputs != 1:
-            raise SpecError(f"plant must be SISO, got {plant.n_outputs}x{plant.n_inputs}")
+        if plant.n_outputs != 1 or not (plant.n_inputs == 1 or plant.input_names == ("i", "w")):
+            raise SpecError(f"plant must have one output and input i (or inputs i, w); got "
+                            f"{plant.input_names} -> {plant.output_names}")
         if np.any(plant.d != 0):
             raise SpecError("plant must be strictly proper (D = 0) for a loop without algebraic coupling")
         if "i" not in controller.output_names or set(controller.input_names) != {"r", "m"}:
@@ -164,6 +166,7 @@ class LoopSimulator:
         k = controller.select(inputs=["r", "m"], outputs=list(outs))
         self._ap = _csr(plant.a)
         self._bp = np.ascontiguousarray(plant.b[:, 0])
+        self._bw = np.ascontiguousarray(plant.b[:, 1] if plant.n_inputs == 2 else plant.b[:, 0])
         cp = plant.c[0]
         nz = np.flatnonzero(cp)
         self._cp = (np.ascontiguousarray(nz, dtype=np.int64), np.ascontiguousarray(cp[nz]))
@@ -177,7 +180,7 @@ class LoopSimulator:
     @property
     def nnz_per_sample(self) -> int:
         """Multiply-adds per sample (non-zeros touched), for the cost model."""
-        return int(self._ap[2].size + self._bp.size + self._cp[0].size + self._ac[2].size
+        return int(self._ap[2].size + 2 * self._bp.size + self._cp[0].size + self._ac[2].size
                    + 2 * self._bc_r.size + self._cc.size + 2 * self._dc_r.size)
 
     def run(self, r_track, w_a=None, d_track=None, n_track=None) -> LoopResponse:
@@ -213,7 +216,7 @@ class LoopSimulator:
         m = np.empty(n_s)
         i = np.empty(n_s)
         o = np.empty((1 + len(self.monitor), n_s))
-        _kernel()(*self._ap, self._bp, *self._cp, *self._ac, self._bc_r, self._bc_m, self._cc,
+        _kernel()(*self._ap, self._bp, self._bw, *self._cp, *self._ac, self._bc_r, self._bc_m, self._cc,
                   self._dc_r, self._dc_m, r, sig[0], sig[1], sig[2],
                   float(self.i_max_a or 0.0), xp, xc, y, m, i, o)
         mon = {name: o[1 + k] for k, name in enumerate(self.monitor)}

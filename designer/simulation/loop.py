@@ -12,7 +12,7 @@ from designer.errors import SpecError
 from designer.lti._common import check_same_ts
 from designer.lti.statespace import StateSpace, interconnect
 
-__all__ = ["closed_loop", "LOOP_INPUTS"]
+__all__ = ["closed_loop", "multirate_plant", "LOOP_INPUTS"]
 
 #: External inputs of :func:`closed_loop`, in order.
 LOOP_INPUTS = ("r", "w", "d", "n")
@@ -38,14 +38,61 @@ def closed_loop(plant: StateSpace, controller: StateSpace, extra_outputs: tuple[
         are the plant's followed by the controller's.
     """
     check_same_ts(plant.ts_s, controller.ts_s, "plant and controller")
-    if plant.n_inputs != 1 or plant.n_outputs != 1:
-        raise SpecError(f"closed_loop expects a SISO plant, got {plant.n_outputs}x{plant.n_inputs}")
+    two_inputs = plant.input_names == ("i", "w")
+    if plant.n_outputs != 1 or not (plant.n_inputs == 1 or two_inputs):
+        raise SpecError(f"closed_loop expects one plant output and input i (or inputs i, w), got "
+                        f"{plant.input_names} -> {plant.output_names}")
     if set(controller.input_names) != {"r", "m"} or "i" not in controller.output_names:
         raise SpecError(f"controller must map (r, m) to i; has inputs {controller.input_names}, "
                         f"outputs {controller.output_names}")
-    p = plant.renamed(inputs=("i_w",), outputs=("y",), name=plant.name or "plant")
     k = controller.renamed(inputs=tuple("r_k" if n == "r" else "m_k" for n in controller.input_names))
     meas = StateSpace([], [], [], [[1.0, 1.0, 1.0]], plant.ts_s, ("y_", "d_", "n_"), ("m",), "sensor")
-    conn = {"i_w": ["i", "w"], "r_k": ["r"], "m_k": ["m"], "y_": ["y"], "d_": ["d"], "n_": ["n"]}
+    conn = {"r_k": ["r"], "m_k": ["m"], "y_": ["y"], "d_": ["d"], "n_": ["n"]}
+    if two_inputs:
+        p = plant.renamed(inputs=("i_p", "w_p"), outputs=("y",), name=plant.name or "plant")
+        conn.update({"i_p": ["i"], "w_p": ["w"]})
+    else:
+        p = plant.renamed(inputs=("i_w",), outputs=("y",), name=plant.name or "plant")
+        conn["i_w"] = ["i", "w"]
     return interconnect([p, k, meas], conn, list(LOOP_INPUTS), ["y", "m", "i", *extra_outputs],
                         name=f"loop[{plant.name}|{controller.name}]")
+
+
+def multirate_plant(plant, ts_s: float, factor: int = 2, fast_filter=None) -> StateSpace:
+    """Plant driven at ``ts_s / factor`` by a controller at ``ts_s`` (the benchmark's multirate hold).
+
+    The controller output is held over ``factor`` fast steps, optionally
+    filtered at the fast rate (e.g. the benchmark's notch filters at Ts/2),
+    and drives the plant discretised exactly (ZOH + dead time) at the fast
+    rate; the position is sampled at ``ts_s``. The result is the exact lifted
+    equivalent at ``ts_s`` (:func:`~designer.lti.lift_held`), with inputs
+    ``("i", "w")`` (``w`` enters after the fast filter, also held) and output
+    ``"y"``, so :class:`~designer.simulation.engine.LoopSimulator` needs no
+    special case.
+
+    Parameters
+    ----------
+    plant : ModalPlant
+        Continuous plant.
+    ts_s : float
+        Controller (slow) sample time [s].
+    factor : int
+        Rate ratio (2 for the NSS benchmark).
+    fast_filter : Sos or Zpk, optional
+        Filter at ``ts_s / factor`` between the hold and the plant.
+    """
+    from designer.lti.discretize import lift_held
+
+    ts_fast = ts_s / factor
+    p = plant.discretize(ts_fast).ss.renamed(inputs=("u_p",), outputs=("y",))
+    blocks = [p]
+    if fast_filter is not None:
+        f = fast_filter.to_ss() if not isinstance(fast_filter, StateSpace) else fast_filter
+        if abs(f.ts_s - ts_fast) > 1e-12 * ts_fast:
+            raise SpecError(f"fast filter must run at ts_s/factor = {ts_fast:.6g} s, got {f.ts_s:.6g} s")
+        blocks.append(f.renamed(inputs=("i_f",), outputs=("i_fast",)))
+        conn = {"u_p": ["i_fast", "w"], "i_f": ["i"]}
+    else:
+        conn = {"u_p": ["i", "w"]}
+    fast = interconnect(blocks, conn, ["i", "w"], ["y"], name=f"{plant.name}@Ts/{factor}")
+    return lift_held(fast, factor).renamed(inputs=("i", "w"), outputs=("y",), name=f"{plant.name}[x{factor} hold]")
