@@ -15,7 +15,7 @@ from designer.lti.noncausal import Fir, Noncausal
 from designer.lti.sos import Sos
 from designer.lti.zpk import Zpk
 
-__all__ = ["filter_record", "sos_record", "zpk_record", "fir_record", "floats"]
+__all__ = ["filter_record", "sos_record", "zpk_record", "fir_record", "floats", "quantized_record"]
 
 
 def floats(x) -> list:
@@ -81,3 +81,40 @@ def filter_record(obj, input_unit: str = "", output_unit: str = "", description:
     if description:
         rec["description"] = description
     return rec
+
+
+def quantized_record(qf) -> dict:
+    """Record of the float32 and fixed-point variants of an exported filter.
+
+    Parameters
+    ----------
+    qf : designer.export.quantize.QuantizedFilter
+        The filter and its quantisations.
+
+    Returns
+    -------
+    dict
+        ``{"f32": {...}, "fixed": {...}}``. Biquads: ``f32.sections`` rows
+        ``[b0, b1, b2, 1, a1, a2]`` (the float32 values, exact as JSON
+        doubles); ``fixed.coefficients`` rows ``[b0, b1, b2, -a1, -a2]``
+        (CMSIS DF1 order, integers) with ``post_shift`` per row. FIR:
+        ``taps`` in natural order with ``shift``.
+    """
+    from designer.export.quantize import FixedSos
+
+    f32, fx = qf.f32, qf.fixed
+    common = {"ts_s": qf.ts_s, "preview_samples": int(qf.preview_samples)}
+    if isinstance(fx, FixedSos):
+        rec32 = {"form": "sos", "shape": list(f32.sections.shape), "sections": floats(f32.sections),
+                 "delay_samples": int(fx.delay_samples), **common}
+        recfx = {"form": f"sos_cmsis_df1_{fx.fixed_label}", "order": ["b0", "b1", "b2", "-a1", "-a2"],
+                 "shape": list(fx.coefficients.shape), "coefficients": fx.coefficients.tolist(),
+                 "post_shift": list(fx.post_shift), "word_length_bits": fx.word_length_bits,
+                 "scale": "coefficient = integer / 2^(word_length_bits - 1 - post_shift)",
+                 "delay_samples": int(fx.delay_samples), **common}
+    else:
+        rec32 = {"form": "fir", "shape": [int(f32.taps.size)], "taps": floats(f32.taps), **common}
+        recfx = {"form": f"fir_{fx.fixed_label}", "shape": [int(fx.taps.size)], "taps": fx.taps.tolist(),
+                 "shift": int(fx.shift), "word_length_bits": fx.word_length_bits,
+                 "scale": "tap = integer / 2^(word_length_bits - 1 - shift)", **common}
+    return {"f32": rec32, "fixed": recfx}

@@ -1,0 +1,174 @@
+"""Bit-exact models of the DSP's fixed-point filters, and their error bounds.
+
+:func:`df1_filter` reproduces the scalar C code of CMSIS-DSP
+``arm_biquad_cascade_df1_q31`` and ``_q15`` (the path without Helium/MVE,
+whose vector reductions round instead of truncating), one stage at a time with
+that stage's ``postShift``::
+
+    acc = b0*x[n] + b1*x[n-1] + b2*x[n-2] + (-a1)*y[n-1] + (-a2)*y[n-2]   (64-bit)
+    q31: y[n] = (int32)(acc >> (31 - postShift))      truncation, wraps on overflow
+    q15: y[n] = sat16(acc >> (15 - postShift))        truncation, saturates
+
+Signals are integers: ``x = round(v * 2^(W-1))`` for a value ``v`` in [-1, 1).
+:func:`truncation_bound` is the worst-case output error of that arithmetic
+relative to exact filtering with the quantised coefficients.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from designer.errors import SpecError
+from designer.export.quantize import FixedFir, FixedSos
+
+__all__ = ["to_fixed", "from_fixed", "df1_filter", "fir_filter_fixed", "truncation_bound"]
+
+
+def _wrap(v: int, bits: int) -> int:
+    """Two's-complement wrap of ``v`` to ``bits`` bits."""
+    m = 1 << bits
+    v &= m - 1
+    return v - m if v >= m >> 1 else v
+
+
+def to_fixed(x, word_length_bits: int = 32) -> np.ndarray:
+    """Round values in [-1, 1) to ``Q(W-1)`` integers (saturating at the ends).
+
+    Parameters
+    ----------
+    x : array_like
+        Values (signal units scaled to full scale 1).
+    word_length_bits : int
+        16 or 32.
+    """
+    w = int(word_length_bits)
+    lo, hi = -(1 << (w - 1)), (1 << (w - 1)) - 1
+    q = np.rint(np.asarray(x, float) * float(1 << (w - 1)))
+    return np.clip(q, lo, hi).astype(np.int64)
+
+
+def from_fixed(q, word_length_bits: int = 32) -> np.ndarray:
+    """Values of ``Q(W-1)`` integers (exact in float64).
+
+    Parameters
+    ----------
+    q : array_like of int
+        Samples.
+    word_length_bits : int
+        16 or 32.
+    """
+    return np.asarray(q, dtype=np.int64).astype(float) / float(1 << (int(word_length_bits) - 1))
+
+
+def df1_filter(fixed: FixedSos, x_int, apply_delay: bool = True) -> np.ndarray:
+    """Filter integer samples exactly as CMSIS DF1 ``q31`` / ``q15`` does (zero initial state).
+
+    Parameters
+    ----------
+    fixed : FixedSos
+        Quantised cascade.
+    x_int : array_like of int
+        Input in ``Q(W-1)`` (``W = fixed.word_length_bits``).
+    apply_delay : bool
+        Follow the sections by ``fixed.delay_samples`` samples of delay (as
+        the equivalent ``Sos`` does); the CMSIS call itself has none.
+
+    Returns
+    -------
+    numpy.ndarray of int64
+        Output in ``Q(W-1)``.
+    """
+    w = fixed.word_length_bits
+    x = [int(v) for v in np.asarray(x_int, dtype=np.int64).ravel()]
+    lo, hi = -(1 << (w - 1)), (1 << (w - 1)) - 1
+    if x and (min(x) < lo or max(x) > hi):
+        raise SpecError(f"input samples must be {w}-bit integers")
+    for (b0, b1, b2, a1, a2), s in zip(fixed.coefficients.tolist(), fixed.post_shift):
+        shift = w - 1 - s
+        x1 = x2 = y1 = y2 = 0
+        y = []
+        for xn in x:
+            acc = _wrap(b0 * xn + b1 * x1 + b2 * x2 + a1 * y1 + a2 * y2, 64)
+            acc >>= shift  # arithmetic shift (floor), as the C code on Cortex-M
+            yn = _wrap(acc, 32) if w == 32 else min(max(acc, lo), hi)
+            x2, x1 = x1, xn
+            y2, y1 = y1, yn
+            y.append(yn)
+        x = y
+    out = np.array(x, dtype=np.int64)
+    d = fixed.delay_samples
+    if apply_delay and d:
+        out = np.concatenate([np.zeros(min(d, out.size), dtype=np.int64), out[: max(out.size - d, 0)]])
+    return out
+
+
+def fir_filter_fixed(fixed: FixedFir, x_int) -> np.ndarray:
+    """Causal fixed-point FIR: 64-bit sum of products, ``>> (W - 1 - shift)``, wrap (q31) or saturate (q15).
+
+    With ``shift = 0`` this is the arithmetic of CMSIS ``arm_fir_q31`` / ``_q15``
+    (which take the taps time-reversed). The preview is not applied (feed the
+    input ``preview_samples`` ahead).
+
+    Parameters
+    ----------
+    fixed : FixedFir
+        Quantised taps.
+    x_int : array_like of int
+        Input in ``Q(W-1)``.
+
+    Returns
+    -------
+    numpy.ndarray of int64
+        Output in ``Q(W-1)``, zero initial state.
+    """
+    w = fixed.word_length_bits
+    h = fixed.taps.tolist()
+    x = [int(v) for v in np.asarray(x_int, dtype=np.int64).ravel()]
+    lo, hi = -(1 << (w - 1)), (1 << (w - 1)) - 1
+    shift = w - 1 - fixed.shift
+    y = []
+    for n in range(len(x)):
+        acc = 0
+        for i, hi_ in enumerate(h[: n + 1]):
+            acc += hi_ * x[n - i]
+        acc = _wrap(acc, 64) >> shift
+        y.append(_wrap(acc, 32) if w == 32 else min(max(acc, lo), hi))
+    return np.array(y, dtype=np.int64)
+
+
+def truncation_bound(fixed: FixedSos, n_samples: int) -> float:
+    """Worst-case |output error| of :func:`df1_filter` vs exact filtering with the quantised coefficients.
+
+    Each stage's ``>>`` floors its output by less than one LSB ``2^-(W-1)``;
+    that error enters the stage's own recursion and passes through the later
+    stages, so over ``n_samples`` samples from zero state
+
+    ``|e[n]| < 2^-(W-1) * sum_k sum_{i < n_samples} |g_k[i]|``,
+
+    ``g_k`` the impulse response of ``1/A_k(z) * prod_{j > k} S_j(z)``
+    (no overflow or saturation assumed).
+
+    Parameters
+    ----------
+    fixed : FixedSos
+        Quantised cascade.
+    n_samples : int
+        Horizon [samples].
+
+    Returns
+    -------
+    float
+        Bound in full-scale units.
+    """
+    import scipy.signal as sig
+
+    sec = fixed.float_sections()
+    imp = np.zeros(int(n_samples))
+    imp[0] = 1.0
+    total = 0.0
+    for k in range(sec.shape[0]):
+        g = sig.lfilter([1.0], sec[k, 3:], imp)
+        if k + 1 < sec.shape[0]:
+            g = sig.sosfilt(np.array(sec[k + 1:]), g)
+        total += float(np.sum(np.abs(g)))
+    return total * 2.0 ** -(fixed.word_length_bits - 1)
