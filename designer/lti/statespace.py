@@ -194,16 +194,18 @@ class StateSpace:
         if n == 0:
             out[:] = self.d
             return out
-        # Hessenberg reduction keeps the per-frequency solves cheap and accurate.
+        # Hessenberg reduction (orthogonal, so accuracy is kept), then batched solves.
         import scipy.linalg as sla
 
         h, q = sla.hessenberg(self.a, calc_q=True)
-        bq = q.T @ self.b
+        bq = (q.T @ self.b).astype(complex)
         cq = self.c @ q
         eye = np.eye(n)
-        for i, xi in enumerate(x):
-            sol = np.linalg.solve(xi * eye - h, bq)
-            out[i] = cq @ sol + self.d
+        chunk = max(1, 2_000_000 // (n * n + 1))
+        for i0 in range(0, x.size, chunk):
+            xi = x[i0:i0 + chunk]
+            sol = np.linalg.solve(xi[:, None, None] * eye[None] - h[None], np.broadcast_to(bq, (xi.size, n, m)))
+            out[i0:i0 + chunk] = cq[None] @ sol + self.d[None]
         return out
 
     def dcgain(self) -> np.ndarray:
@@ -404,7 +406,11 @@ def interconnect(
         raise SpecError(f"interconnect: connections for unknown block inputs {sorted(unknown)}")
     a, b, c, d = stacked.a, stacked.b, stacked.c, stacked.d
     lhs = np.eye(ny) - d @ m_mat
-    if np.linalg.cond(lhs) > 1e12:
+    # Well-posed iff no eigenvalue of the algebraic loop gain D M equals 1. (A condition-number test is
+    # scale dependent: a loop without any algebraic cycle has det(I - D M) = 1 but a huge cond when the
+    # feedthroughs are large, e.g. Q G_ni^-1 of a plant in deg with K0 = 11.)
+    lam = np.linalg.eigvals(d @ m_mat) if ny else np.zeros(0)
+    if lam.size and np.min(np.abs(1.0 - lam)) < 1e-9:
         raise SpecError("interconnect: algebraic loop without a unique solution (I - D M singular)")
     f = np.linalg.solve(lhs, np.eye(ny))
     a_cl = a + b @ m_mat @ f @ c

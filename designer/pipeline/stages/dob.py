@@ -1,0 +1,368 @@
+"""Stage ``dob``: optimal plant shaping, Q cutoffs, PD loop and the standard-DOB baseline (report 3.2-3.3).
+
+Maps the ``[shaping]``, ``[dob]`` and ``[loop]`` tables onto
+:func:`designer.synthesis.dob_design.design_dob` and reports the result:
+Fig. 3.10-3.12 and 3.8 analogues, the loop's Bode plot and margins, the
+certificates of every optimisation and the report's published numbers beside
+this run's. ``data`` is the :class:`~designer.synthesis.dob_design.DobDesign`
+(``.shaped`` and ``.standard`` are :class:`~designer.synthesis.dob.DobController`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from designer.pipeline.outputs import Certificate, ReportSection, StageOutput, Table, Text
+
+NAME = "dob"
+TITLE = "Disturbance observer: optimal plant shaping, Q cutoff and PD loop"
+REQUIRES: tuple[str, ...] = ("plant",)
+
+_REPORT_X = (0.403, 0.316, 0.364)
+_REPORT_MODES_HZ = (4100.0, 8200.0, 12300.0)
+
+
+def _num(x):
+    """JSON-safe float (None if not finite)."""
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+def _phase_deg(h, centre_deg: float = -180.0) -> np.ndarray:
+    """Unwrapped phase [deg], the first point within 180 deg of ``centre_deg`` (-180: as ``loop_margins``)."""
+    ph = np.degrees(np.unwrap(np.angle(h)))
+    return ph - 360.0 * np.round((ph[0] - centre_deg) / 360.0)
+
+
+def _margins_dict(m) -> dict:
+    return {"crossover_hz": _num(m.crossover_hz), "n_crossovers": m.n_crossovers,
+            "phase_margin_deg": _num(m.phase_margin_deg), "phase_margin_all_deg": _num(m.phase_margin_all_deg),
+            "gain_margin_db": _num(m.gain_margin_db), "sensitivity_peak_db": _num(m.sensitivity_peak_db)}
+
+
+def _q_dict(q) -> dict:
+    return {"q_cutoff_hz": q.f_c_hz, "tau_s": q.tau_s, "small_gain_peak": q.verify_peak,
+            "small_gain_peak_f_hz": q.verify_peak_f_hz, "design_peak": q.design_peak, "binding_f_hz": q.binding_f_hz,
+            "closed_form_hz": q.exact_f_c_hz, "scan_hz": q.scan_f_c_hz, "solver_status": q.status,
+            "solver_iterations": q.iterations, "n_plants": q.n_plants, "verify_points": q.verify_points}
+
+
+def _summary(d, plant) -> dict:
+    sh, pdd = d.shaping, d.pd
+    lc, ls = d.loop_shaped, d.loop_standard
+    cases = [{"case_id": a.case_id, "shaped_max_pole_radius": a.max_pole_radius, "shaped_stable": a.stable,
+              "shaped_small_gain_peak": a.small_gain_peak, "standard_max_pole_radius": b.max_pole_radius,
+              "standard_stable": b.stable, **{f"shaped_{k}": v for k, v in _margins_dict(a.margins).items()},
+              **{f"standard_{k}": v for k, v in _margins_dict(b.margins).items()}}
+             for a, b in zip(lc.cases, ls.cases)]
+    unit = f"{plant.input_unit}/{plant.output_unit}"
+    return {
+        "shaping": {"notch_f_hz": [n.f_hz for n in sh.notches], "notch_zeta": [n.zeta for n in sh.notches],
+                    "notch_x": list(sh.x), "selection": sh.selection, "fit_band_hz": [float(sh.f_hz[0]),
+                                                                                    float(sh.f_hz[-1])],
+                    "residual_rms_db": sh.fit.residual_rms_db, "solver_status": sh.fit.status,
+                    "solver_iterations": sh.fit.iterations, "kkt_residual": sh.fit.kkt_residual,
+                    "grid_best_rms_db": float(np.sqrt(sh.fit.grid.best_objective)),
+                    "grid_points_per_dim": sh.fit.grid.points_per_dim,
+                    "delay_steps": d.delay.delay_added, "delay_steps_standard": d.delay_standard.delay_added,
+                    "delay_rms_phase_error_deg": list(d.delay.rms_phase_error_deg),
+                    "delay_band_hz": list(d.delay.band_hz)},
+        "dob": {"margin": d.q_shaped.margin, "deploy": d.deploy, "standard": _q_dict(d.q_standard),
+                "shaped": _q_dict(d.q_shaped), "robust": _q_dict(d.q_robust),
+                "standard_robust": _q_dict(d.q_standard_robust),
+                "cutoff_ratio_shaped_to_standard": d.q_shaped.f_c_hz / d.q_standard.f_c_hz,
+                "deployed": {"shaped_q_cutoff_hz": d.shaped_q_cutoff_hz,
+                             "standard_q_cutoff_hz": d.standard_q_cutoff_hz,
+                             "shaped_delay_total_samples": d.shaped.nominal.delay_total,
+                             "standard_delay_total_samples": d.standard.nominal.delay_total},
+                "nominal_zeros_ok": d.zero_check.passed},
+        "loop": {**_margins_dict(pdd.margins), "kp": pdd.kp, "kd_s": pdd.kd_s, "gain_unit": unit,
+                 "zero_ratio": pdd.zero_ratio, "derivative_filter_hz": pdd.derivative_filter_hz,
+                 "stable_cases": lc.n_stable, "total_cases": lc.n_total,
+                 "unstable_cases": [c.case_id for c in lc.unstable],
+                 "worst_phase_margin_deg": _num(min(c.margins.phase_margin_deg for c in lc.cases)),
+                 "worst_gain_margin_db": _num(min(c.margins.gain_margin_db for c in lc.cases)),
+                 "max_sensitivity_peak_db": _num(max(c.margins.sensitivity_peak_db for c in lc.cases)),
+                 "search_evaluations": pdd.n_evaluated, "rejected_unstable": pdd.rejected_unstable,
+                 "standard": {**_margins_dict(ls.cases[0].margins), "stable_cases": ls.n_stable,
+                              "total_cases": ls.n_total, "unstable_cases": [c.case_id for c in ls.unstable],
+                              "pd": "redesigned" if d.pd_standard is not None else "same as shaped"},
+                 "cases": cases},
+    }
+
+
+def _coefficients(d, plant) -> dict:
+    from designer.export.coefficients import filter_record
+
+    iu, ou = plant.input_unit, plant.output_unit
+    out = {}
+    for tag, c, fc in (("shaped", d.shaped, d.shaped_q_cutoff_hz), ("standard", d.standard, d.standard_q_cutoff_hz)):
+        rec = {
+            "pd": filter_record(c.pd, ou, iu, "G_PD (Fig. 3.16): PD with derivative filter, e = r - m -> u*"),
+            "q": filter_record(c.q, iu, iu, "Q filter (eq. 3.9-3.10), bilinear, f_c = 1/(2 pi tau)"),
+            "q_gni_inv": filter_record(c.q_gni_inv, ou, iu, "Q G_ni^-1 (m -> c), z = -1 cancelled exactly"),
+            "q_delay": filter_record(c.q_delay, iu, iu, "Q z^-m (u -> c)"),
+            "gni": filter_record(c.nominal.gni, iu, ou, "G_ni: nominal model without its delay (eq. 3.27)"),
+            "delay_total_samples": int(c.nominal.delay_total),
+            "delay_added_samples": int(c.nominal.delay_added),
+            "q_cutoff_hz": fc,
+        }
+        if c.shaping is not None:
+            rec["shaping"] = filter_record(c.shaping, iu, iu, "G_s (eq. 3.22), matched pole-zero, before the plant")
+        if c.notch is not None:
+            rec["notch"] = filter_record(c.notch, iu, iu, "notch filters after the PD (footnote 6 baseline)")
+        out[tag] = rec
+    out["notches"] = [{"f_hz": n.f_hz, "zeta": n.zeta, "x": n.x} for n in d.shaping.notches]
+    out["shaping_continuous"] = filter_record(d.shaping.gs_continuous, iu, iu, "G_s(s) of eq. 3.22")
+    return {"dob": out}
+
+
+def _fig_shaping(d, plant, ts):
+    from designer.report.figures import bode_axes, to_block
+    from designer.synthesis._freq import resonance_grid, ss_freqresp
+    from designer.synthesis.shaping import Notch, shaping_filter
+
+    nyq = 0.5 / ts
+    f = resonance_grid(100.0, nyq * (1 - 1e-5), 1500, plant.discrete.ss.poles(), ts, 25)
+    gp = ss_freqresp(plant.discrete.ss, f)
+    gs = d.shaping.gs.freqresp(f)
+    g0 = shaping_filter(tuple(Notch(n.f_hz, n.zeta, max(d.shaping.fit.x_init, n.zeta)) for n in d.shaping.notches),
+                        ts)[1].freqresp(f)
+    gn = d.shaped.nominal.freqresp(f)
+    fig, am, ap = bode_axes(5.4)
+    for h, lab, sty in ((gp, "plant G_p", "-"), (gn, "nominal G_n", ":"), (gp * gs, "optimally shaped G_s G_p", "-"),
+                        (gp * g0, f"initial guess (x = {d.shaping.fit.x_init:g})", "--")):
+        am.plot(f, 20 * np.log10(np.abs(h)), sty, lw=1, label=lab)
+    band = d.shaping.f_hz
+    am.axvspan(band[0], band[-1], color="tab:gray", alpha=0.08)
+    am.legend(fontsize=8)
+    ap.plot(f, _phase_deg(gp * gs), lw=1, label="G_s G_p")
+    ap.plot(f, _phase_deg(gn), ":", lw=1, label=f"z^-{d.delay.delay_added} x ZOH double integrator")
+    ap.axvline(d.delay.band_hz[1], color="k", lw=0.6, ls="--")
+    ap.set_ylim(-900, 0)
+    ap.legend(fontsize=8)
+    return to_block(fig, "dob_shaping_fit", "Plant, nominal model, optimally shaped plant and plant with the initial "
+                    "shaping filter (report Fig. 3.10; shaded: fitting band of eq. 3.25). Phase: the shaped plant "
+                    "against the delay-matched nominal model (eq. 3.27; dashed line: band edge of the matching).")
+
+
+def _fig_filter(d, ts):
+    from designer.report.figures import bode_axes, to_block
+
+    f = np.geomspace(100.0, 0.5 / ts * (1 - 1e-5), 3000)
+    fig, am, ap = bode_axes()
+    for h, lab, sty in ((d.shaping.gs_continuous.freqresp(f), "G_s(s)", "--"), (d.shaping.gs.freqresp(f),
+                                                                                  "G_s(z), matched", "-")):
+        am.plot(f, 20 * np.log10(np.abs(h)), sty, lw=1, label=lab)
+        ap.plot(f, _phase_deg(h, 0.0), sty, lw=1)
+    am.legend(fontsize=8)
+    return to_block(fig, "dob_shaping_filter", "Optimal shaping filter (report Fig. 3.11): notches at "
+                    + ", ".join(f"{n.f_hz:g} Hz (x = {n.x:.3f})" for n in d.shaping.notches) + ".")
+
+
+def _fig_q(d, plant, cases, ts, dob_spec):
+    from designer.report.figures import figure, to_block
+    from designer.synthesis._freq import resonance_grid, ss_freqresp
+
+    nyq = 0.5 / ts
+    poles = np.concatenate([p.ss.poles() for _, p in cases] + [d.shaping.gs.poles])
+    f = resonance_grid(10.0, nyq * (1 - 1e-5), 2000, poles, ts, 15)
+    fig, ax = figure(1, 2, width_in=10.0, height_in=4.2, sharey=True)
+    panels = ((ax[0, 0], None, d.standard.nominal, d.q_standard, d.q_standard_robust, "standard DOB (Fig. 3.8)"),
+              (ax[0, 1], d.shaping.gs, d.shaped.nominal, d.q_shaped, d.q_robust, "shaped DOB (Fig. 3.12)"))
+    from designer.synthesis.dob import q_filter
+
+    for a, gs, nom, qn, qr, title in panels:
+        hs = gs.freqresp(f) if gs is not None else 1.0
+        gn = nom.freqresp(f)
+        inv = [1 / np.abs(ss_freqresp(p.ss, f) * hs / gn - 1) for _, p in cases]
+        a.semilogx(f, 20 * np.log10(inv[0]), lw=0.9, color="tab:blue", label="1/|Delta| nominal")
+        if len(inv) > 1:
+            a.semilogx(f, 20 * np.log10(np.min(inv, axis=0)), lw=0.7, color="tab:cyan",
+                       label=f"min over {len(inv)} plants of 1/|Delta|")
+        a.semilogx(f, 20 * np.log10(np.abs(q_filter(qn.f_c_hz, ts, dob_spec.q_family).freqresp(f))), lw=1.4,
+                   color="tab:red", label=f"|Q|, f_c = {qn.f_c_hz:.0f} Hz (nominal)")
+        a.semilogx(f, 20 * np.log10(np.abs(q_filter(qr.f_c_hz, ts, dob_spec.q_family).freqresp(f))), "--", lw=1.2,
+                   color="tab:orange", label=f"|Q|, f_c = {qr.f_c_hz:.0f} Hz (robust)")
+        a.set_ylim(-80, 40)
+        a.set_title(title, fontsize=9)
+        a.set_xlabel("frequency [Hz]")
+        a.legend(fontsize=7, loc="lower left")
+    ax[0, 0].set_ylabel("magnitude [dB]")
+    return to_block(fig, "dob_q_bounds", f"Small-gain condition |Q| < 1/|Delta| (eq. 3.15, 3.20) for the standard "
+                    f"DOB (left, report Fig. 3.8: 320 Hz) and the shaped DOB (right, Fig. 3.12: 2000 Hz); each Q is "
+                    f"the largest meeting |Q Delta| <= {1 - dob_spec.margin:g} on the grid.")
+
+
+def _fig_loop(d, plant, ts, loop_spec, dob_spec):
+    from designer.report.figures import figure, to_block
+    from designer.synthesis._freq import resonance_grid, ss_freqresp
+    from designer.synthesis.pd_design import outer_plant
+
+    poles = np.concatenate([plant.discrete.ss.poles(), d.shaping.gs.poles])
+    f = resonance_grid(10.0, 0.5 / ts * (1 - 1e-5), 2000, poles, ts, 15)
+    gp = ss_freqresp(plant.discrete.ss, f)
+    fig, ax = figure(3, 1, height_in=7.0, sharex=True)
+    for c, col in ((d.shaped, "tab:red"), (d.standard, "tab:blue")):
+        gs = c.shaping.to_zpk() if c.shaping is not None else None
+        L = c.pd.freqresp(f) * outer_plant(f, gp, c.q, c.nominal, gs, c.notch)
+        m = (d.loop_shaped if c is d.shaped else d.loop_standard).cases[0].margins
+        ax[0, 0].semilogx(f, 20 * np.log10(np.abs(L)), lw=1, color=col,
+                          label=f"{c.label}: crossover {m.crossover_hz:.0f} Hz, PM {m.phase_margin_deg:.1f} deg, "
+                                f"GM {m.gain_margin_db:.1f} dB")
+        ax[1, 0].semilogx(f, _phase_deg(L), lw=1, color=col)
+        ax[2, 0].semilogx(f, -20 * np.log10(np.abs(1 + L)), lw=1, color=col)
+    ax[0, 0].axhline(0, color="k", lw=0.6)
+    ax[1, 0].axhline(-180, color="k", lw=0.6)
+    ax[1, 0].set_ylim(-540, 0)
+    ax[2, 0].axhline(loop_spec.sensitivity_peak_max_db, color="k", lw=0.6, ls="--")
+    ax[0, 0].set_ylabel("|L| [dB]")
+    ax[1, 0].set_ylabel("phase L [deg]")
+    ax[2, 0].set_ylabel("|S| [dB]")
+    ax[2, 0].set_xlabel("frequency [Hz]")
+    ax[0, 0].legend(fontsize=8)
+    return to_block(fig, "dob_loop", "Loop gain L = G_PD P of the full loop (plant, shaping filter or notches, DOB, "
+                    "PD; Fig. 3.16) and sensitivity 1/(1 + L), nominal plant; dashed: the |S| limit.")
+
+
+def run(ctx) -> StageOutput:
+    """Design the shaped DOB and the baseline for the plant of the ``plant`` stage."""
+    from designer.synthesis.dob_design import design_dob
+
+    prob = ctx.problem
+    plant = ctx.data("plant")
+    sspec, dspec, lspec = prob.section("shaping"), prob.section("dob"), prob.section("loop")
+    d = design_dob(plant, sspec, dspec, lspec)
+    ts = plant.ts_s
+    cases = plant.case_models() or [(plant.name, plant.discrete)]
+    sh = d.shaping
+    lc, ls = d.loop_shaped, d.loop_standard
+    ou = plant.output_unit
+    blocks = [Text(
+        f"Shaping filter (eq. 3.22): {len(sh.notches)} notches at the plant modes "
+        f"{', '.join(f'{n.f_hz:g} Hz' for n in sh.notches)} ({sh.selection} selection"
+        + (f": every mode in the band whose peak rises at least {sspec.dominance_db:g} dB above K0/s^2"
+           if sh.selection == "automatic" else "") + "). Coefficients x_i by eq. 3.25-3.26 (variables y_i = x_i^2, "
+        f"bounds zeta_i^2 <= y_i <= 1, start x_i = {sh.fit.x_init:g}) on {sh.f_hz.size} {sspec.fit_spacing} points "
+        f"over [{sh.f_hz[0]:g}, {sh.f_hz[-1]:g}] Hz with the {sh.response} magnitudes of G_p and G_n = K0/s^2, "
+        f"solved by IPOPT ({sh.fit.status}, {sh.fit.iterations} iterations, residual {sh.fit.residual_rms_db:.3f} "
+        f"dB rms); the grid search over the box ({sh.fit.grid.points_per_dim} points per coefficient, coarse then "
+        f"fine) finds {np.sqrt(sh.fit.grid.best_objective):.4f} dB rms at best."
+        f"\n\nPhase matching (eq. 3.27): m = {d.delay.delay_added} added steps for the shaped DOB "
+        f"(rms mismatch {d.delay.rms_phase_error_deg[d.delay.delay_added]:.2f} deg up to {d.delay.band_hz[1]:g} Hz), "
+        f"m = {d.delay_standard.delay_added} for the standard DOB."
+        f"\n\nQ filter (3 tau s + 1)/(tau s + 1)^3, bilinear (eq. 3.9-3.10), cutoff f_c = 1/(2 pi tau). Largest "
+        f"cutoff with |Q Delta| <= {1 - dspec.margin:g} (eq. 3.14/3.20, margin {dspec.margin:g}): standard DOB "
+        f"{d.q_standard.f_c_hz:.1f} Hz (binds at {d.q_standard.binding_f_hz:.0f} Hz), shaped DOB "
+        f"{d.q_shaped.f_c_hz:.1f} Hz (binds at {d.q_shaped.binding_f_hz:.0f} Hz; ratio "
+        f"{d.q_shaped.f_c_hz / d.q_standard.f_c_hz:.2f}), shaped DOB robust over {d.q_robust.n_plants} plants "
+        f"{d.q_robust.f_c_hz:.1f} Hz (standard: {d.q_standard_robust.f_c_hz:.1f} Hz). Each is the IPOPT solution, "
+        f"equal to the closed-form grid maximum and bracketed by a dense scan, re-checked with the actual filter on "
+        f"a grid {dspec.verify_factor}x denser. {d.zero_check.note}. The controllers use the {d.deploy} cutoffs."
+        f"\n\nPD loop: crossover {d.pd.crossover_hz:.1f} Hz, phase margin {d.pd.margins.phase_margin_deg:.1f} deg, "
+        f"gain margin {d.pd.margins.gain_margin_db:.1f} dB, |S| peak {d.pd.margins.sensitivity_peak_db:.2f} dB "
+        f"(limits {lspec.phase_margin_min_deg:g} deg, {lspec.gain_margin_min_db:g} dB, "
+        f"{lspec.sensitivity_peak_max_db:g} dB); Kp = {d.pd.kp:.6g} {plant.input_unit}/{ou}, "
+        f"Kd = {d.pd.kd_s:.6g} {plant.input_unit} s/{ou}, derivative filter {d.pd.derivative_filter_hz:g} Hz. "
+        f"Search: {d.pd.method}. Closed-loop poles (interconnected discrete system): shaped design stable for "
+        f"{lc.n_stable}/{lc.n_total} plants, standard-DOB baseline (same PD, notches after it; footnote 6) "
+        f"{ls.n_stable}/{ls.n_total}."
+        + "".join(f"\n\nUnstable ({c.label}): " + "; ".join(x.why() for x in c.unstable)
+                  for c in (lc, ls) if c.unstable))]
+    rep = {f: x for f, x in zip(_REPORT_MODES_HZ, _REPORT_X)}
+    blocks.append(Table(("notch", "f [Hz]", "zeta", "peak over K0/s^2 [dB]", "x (this run)", "x (report)"),
+                        tuple((i + 1, n.f_hz, n.zeta, dom, n.x, rep.get(n.f_hz, "-")) for i, (n, dom) in
+                              enumerate(zip(sh.notches, sh.dominance_db))), "Notch filters of the shaping filter"))
+    qs = (d.q_standard, d.q_shaped, d.q_robust, d.q_standard_robust)
+    blocks.append(Table(("design", "plants", "f_c [Hz]", "closed form [Hz]", "scan [Hz]", "binds at [Hz]",
+                         "IPOPT iterations", "peak |Q Delta| (design grid)", "peak |Q Delta| (10x grid)"),
+                        tuple((q.label, q.n_plants, q.f_c_hz, q.exact_f_c_hz, q.scan_f_c_hz, q.binding_f_hz,
+                               q.iterations, q.design_peak, q.verify_peak) for q in qs),
+                        "Largest Q cutoffs under the small-gain bound"))
+    blocks.append(Table(("m added", "rms phase error, shaped [deg]", "rms phase error, standard [deg]"),
+                        tuple((m, a, b) for m, (a, b) in enumerate(zip(d.delay.rms_phase_error_deg,
+                                                                       d.delay_standard.rms_phase_error_deg))),
+                        f"Phase matching up to {d.delay.band_hz[1]:g} Hz (eq. 3.27)"))
+    blocks.append(_fig_shaping(d, plant, ts))
+    blocks.append(_fig_filter(d, ts))
+    blocks.append(_fig_q(d, plant, cases, ts, dspec))
+    blocks.append(_fig_loop(d, plant, ts, lspec, dspec))
+    blocks.append(Table(("case", "shaped: pole radius", "stable", "crossover [Hz]", "PM [deg]", "GM [dB]",
+                         "|S| peak [dB]", "|Q Delta| peak", "standard: pole radius", "stable", "PM [deg]"),
+                        tuple((a.case_id, f"{a.max_pole_radius:.7f}", a.stable, a.margins.crossover_hz,
+                               a.margins.phase_margin_deg, a.margins.gain_margin_db, a.margins.sensitivity_peak_db,
+                               a.small_gain_peak, f"{b.max_pole_radius:.7f}", b.stable, b.margins.phase_margin_deg)
+                              for a, b in zip(lc.cases, ls.cases)),
+                        "Closed loop per plant case (poles of closed_loop(plant, controller); margins of L)"))
+    certs = _certificates(d, dspec, lspec)
+    published = _published(d, plant)
+    head = [f"dob: notches x = {[round(x, 3) for x in sh.x]}, m = {d.delay.delay_added}; Q cutoff standard "
+            f"{d.q_standard.f_c_hz:.0f} Hz, shaped {d.q_shaped.f_c_hz:.0f} Hz, robust {d.q_robust.f_c_hz:.0f} Hz",
+            f"dob: PD crossover {d.pd.crossover_hz:.0f} Hz, PM {d.pd.margins.phase_margin_deg:.1f} deg; stable "
+            f"{lc.n_stable}/{lc.n_total} (shaped), {ls.n_stable}/{ls.n_total} (standard)"]
+    return StageOutput(summary=_summary(d, plant), coefficients=_coefficients(d, plant),
+                       section=ReportSection(TITLE, tuple(blocks)), certificates=certs, headline=head,
+                       published=published, data=d)
+
+
+def _certificates(d, dspec, lspec) -> list:
+    fit = d.shaping.fit
+    certs = [
+        Certificate("notch fit (eq. 3.25): IPOPT status", fit.status == "Solve_Succeeded",
+                    f"{fit.status}, {fit.iterations} iterations", "Solve_Succeeded"),
+        Certificate("notch fit: grid search over the box finds no better point", fit.grid_ok,
+                    f"solver {np.sqrt(fit.objective):.6f} dB rms, grid best {np.sqrt(fit.grid.best_objective):.6f}",
+                    "solver <= grid", f"{fit.grid.n_evaluations} evaluations; restarts {fit.restarts}"),
+        Certificate("notch fit: KKT residual (bound-projected, relative)", fit.kkt_residual < 1e-6,
+                    f"{fit.kkt_residual:.2e}", "< 1e-6"),
+    ]
+    for q in (d.q_standard, d.q_shaped, d.q_robust, d.q_standard_robust):
+        certs.append(Certificate(f"Q cutoff {q.label}: small-gain bound on the {dspec.verify_factor}x grid",
+                                 q.verified, f"max |Q Delta| = {q.verify_peak:.4f} at {q.verify_peak_f_hz:.0f} Hz",
+                                 f"< 1 (designed <= {1 - q.margin:g})", f"{q.verify_points} points, {q.n_plants} plant(s)"))
+        certs.append(Certificate(f"Q cutoff {q.label}: IPOPT = closed form, within the dense scan", q.agrees,
+                                 f"{q.f_c_hz:.4f} / {q.exact_f_c_hz:.4f} / {q.scan_f_c_hz:.4f} Hz",
+                                 "rel. 1e-6; scan step"))
+    certs.append(Certificate("G_n zeros (eq. 3.14)", d.zero_check.passed, f"{d.zero_check.inside} inside, "
+                             f"{d.zero_check.on_circle_cancelled} on the circle cancelled by Q", "none outside",
+                             d.zero_check.note))
+    m = d.pd.margins
+    certs.append(Certificate("shaped loop: nominal margins", m.phase_margin_all_deg >= lspec.phase_margin_min_deg
+                             and m.gain_margin_db >= lspec.gain_margin_min_db
+                             and m.sensitivity_peak_db <= lspec.sensitivity_peak_max_db + 1e-9,
+                             f"PM {m.phase_margin_deg:.1f} deg, GM {m.gain_margin_db:.1f} dB, |S| "
+                             f"{m.sensitivity_peak_db:.2f} dB", f">= {lspec.phase_margin_min_deg:g} deg, >= "
+                             f"{lspec.gain_margin_min_db:g} dB, <= {lspec.sensitivity_peak_max_db:g} dB"))
+    for lc in (d.loop_shaped, d.loop_standard):
+        certs.append(Certificate(f"{lc.label} loop: closed-loop poles inside the unit circle, every plant",
+                                 lc.n_stable == lc.n_total, f"{lc.n_stable}/{lc.n_total} stable; max radius "
+                                 f"{max(c.max_pole_radius for c in lc.cases):.7f}", "all < 1",
+                                 "; ".join(c.why() for c in lc.unstable)))
+    return certs
+
+
+def _published(d, plant) -> list:
+    sh = d.shaping
+    src = "" if plant.name.startswith("nss_v1") else f" (the report's values are for NSS Ver.1; this plant: {plant.name})"
+    xmap = {n.f_hz: n.x for n in sh.notches}
+    if all(f in xmap for f in _REPORT_MODES_HZ):
+        x_run = [round(xmap[f], 3) for f in _REPORT_MODES_HZ]
+        extra = [n for n in sh.notches if n.f_hz not in _REPORT_MODES_HZ]
+        why = ("notch coefficients at 4.1, 8.2, 12.3 kHz; eq. 3.25 with continuous magnitudes on the stated grid. "
+               "The report does not give its grid or weighting, and the fit is sensitive to both (the lightly damped "
+               "5 kHz mode makes the target spiky)")
+        if extra:
+            why += ("; this run also notches " + ", ".join(f"{n.f_hz:g} Hz (x = {n.x:.4f})" for n in extra)
+                    + ", which raises the Q cutoff, see the shaped cutoff row")
+    else:
+        x_run, why = [round(x, 3) for x in sh.x], "notch coefficients of this run's modes"
+    rows = [("notch coefficients x", list(_REPORT_X), x_run, why + src),
+            ("standard DOB Q cutoff [Hz]", 320.0, round(d.q_standard.f_c_hz, 1),
+             f"largest cutoff with |Q Delta| <= {1 - d.q_standard.margin:g} on the grid; binds at the "
+             f"{d.q_standard.binding_f_hz:.0f} Hz resonance. The report does not state its margin or grid" + src),
+            ("shaped DOB Q cutoff [Hz]", 2000.0, round(d.q_shaped.f_c_hz, 1),
+             f"binds at {d.q_shaped.binding_f_hz:.0f} Hz; {d.q_shaped.f_c_hz / d.q_standard.f_c_hz:.2f}x the "
+             f"standard DOB's (report: 6.25x)" + src),
+            ("added delay m (eq. 3.27)", 2, d.delay.delay_added,
+             f"argmin of the rms phase mismatch up to {d.delay.band_hz[1]:g} Hz" + src)]
+    return rows
