@@ -20,8 +20,32 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def nss_run():
+    """The robust deployment: cutoffs certified for all 30 cases, classical PD-loop limits."""
+    prob = load_problem(ROOT / "problems" / "nss_spiral.toml",
+                        ['dob.deploy="robust"', "loop.output_sensitivity_peak_max_db=1000.0"])
+    return run_stages(dataclasses.replace(prob, stages=("dob",)))
+
+
+@pytest.fixture(scope="module")
+def main_run():
+    """The shipped main problem: the report's nominal cutoffs, output-sensitivity limit 8 dB."""
     prob = load_problem(ROOT / "problems" / "nss_spiral.toml")
     return run_stages(dataclasses.replace(prob, stages=("dob",)))
+
+
+def test_main_problem_names_the_unstable_cases(main_run):
+    s = main_run.summary
+    d = main_run.outputs["dob"].data
+    assert d.deploy == "nominal" and d.shaped_q_cutoff_hz == d.q_shaped.f_c_hz
+    m = d.loop_shaped.cases[0].margins
+    assert m.output_sensitivity_peak_db <= 8.0 + 1e-9  # the limit of the shipped problem holds
+    assert m.phase_margin_deg >= 30 and m.gain_margin_db >= 6
+    n_bad = s["loop"]["total_cases"] - s["loop"]["stable_cases"]
+    assert 0 < n_bad <= 3 and s["loop"]["total_cases"] == 30
+    failing = [c for c in main_run.outputs["dob"].certificates if not c.passed]
+    assert len(failing) == 1 and "every plant" in failing[0].name
+    for c in d.loop_shaped.unstable:
+        assert c.case_id in failing[0].note and "|Q Delta|" in failing[0].note
 
 
 def _get(d, dotted):

@@ -31,9 +31,20 @@ def test_smart_boundary_conditions_eq_3_1():
     np.testing.assert_allclose((yp - ym) / (2 * h), vv, rtol=1e-6)
 
 
-def test_smart_minimises_distance_at_the_peak_limit():
+def test_smart_smooth_entry_has_zero_jerk_at_the_writing_start():
     v, amax = 5e5, 5e7
     seg = design_smart(v, amax)
+    assert seg.rho == 0.6
+    tau = np.linspace(0, 1, 200001)
+    g = smart_shape(seg.rho, tau)
+    assert np.max(g) * v / seg.t_f_s == pytest.approx(amax, rel=1e-6)
+    assert np.gradient(g, tau)[-1] == pytest.approx(0.0, abs=1e-3)  # jerk-free entry
+    assert seg.y_f == pytest.approx(16 / 15 * v * v / amax, rel=1e-6)  # 1.067 v^2 / a_max
+
+
+def test_smart_minimises_distance_at_the_peak_limit():
+    v, amax = 5e5, 5e7
+    seg = design_smart(v, amax, objective="min_distance")
     tau = np.linspace(0, 1, 200001)
     assert np.max(smart_shape(seg.rho, tau)) * v / seg.t_f_s == pytest.approx(amax, rel=1e-6)
     # dense scan over the admissible shapes (a >= 0 needs 0.4 <= rho <= 0.6)
@@ -64,6 +75,14 @@ def test_trial_limits_and_continuity(tr):
     assert np.max(tr.pos_track) == pytest.approx(spec.stroke_in * tpi, rel=1e-12)
     assert tr.pos_track[-1] == 0.0 and tr.vel_track_s[-1] == 0.0
     assert tr.n_samples == 26400
+
+
+def test_writing_region_ends_with_the_guard(tr):
+    t_end = tr.t_s[tr.writing_mask][-1]
+    dec0 = tr.phases["deceleration"][0]
+    assert dec0 - t_end >= tr.spec.writing_end_guard_s
+    assert dec0 - t_end < tr.spec.writing_end_guard_s + 2 * TS
+    assert np.all(tr.vel_track_s[tr.phase_mask("writing_guard")] == tr.vel_track_s[tr.writing_mask][0])
 
 
 def test_writing_region_exactly_constant_speed(tr):

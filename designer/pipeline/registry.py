@@ -16,8 +16,13 @@ __all__ = ["STAGES", "load_stage", "resolve_order"]
 #: Stage name -> module path. Order here is the canonical pipeline order.
 STAGES: dict[str, str] = {
     "plant": "designer.pipeline.stages.plant",
+    "dob": "designer.pipeline.stages.dob",
     "trajectory": "designer.pipeline.stages.trajectory",
     "disturbances": "designer.pipeline.stages.disturbances",
+    "spiral": "designer.pipeline.stages.spiral",
+    "ilc": "designer.pipeline.stages.ilc",
+    "robust_ilc": "designer.pipeline.stages.robust_ilc",
+    "export": "designer.pipeline.stages.export",  # keep last: it exports the filters of every earlier stage
 }
 
 

@@ -78,6 +78,17 @@ def run_stages(problem: Problem, progress: Progress | None = None) -> RunResult:
     return RunResult(problem, order, dict(ctx.results), timings, summary, coeffs)
 
 
+def _finite_or_null(obj):
+    """Metrics that are not finite (an unstable case's margin) become JSON null."""
+    if isinstance(obj, dict):
+        return {k: _finite_or_null(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite_or_null(v) for v in obj]
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
+
+
 def _npy_bytes(arr: np.ndarray) -> bytes:
     buf = io.BytesIO()
     np.save(buf, np.ascontiguousarray(arr), allow_pickle=False)
@@ -89,7 +100,7 @@ def _collect_files(result: RunResult) -> dict[str, bytes]:
 
     files: dict[str, bytes] = {}
     files["coefficients.json"] = canonical_json(result.coefficients).encode()
-    files["summary.json"] = canonical_json(result.summary).encode()
+    files["summary.json"] = canonical_json(_finite_or_null(result.summary)).encode()
     files["timings.json"] = (json.dumps({k: round(v, 4) for k, v in result.timings_s.items()}, indent=2) + "\n").encode()
     for name in result.order:
         out: StageOutput = result.outputs[name]

@@ -50,14 +50,23 @@ SECTIONS: dict[str, str] = {
     "trajectory": "designer.trajectory.spiral:TrajectorySpec",
     "disturbances": "designer.disturbances.nss:DisturbanceSpec",
     "report": "designer.report.spec:ReportSpec",
+    "shaping": "designer.synthesis.shaping:ShapingSpec",
+    "dob": "designer.synthesis.q_cutoff:DobSpec",
+    "loop": "designer.synthesis.pd_design:LoopSpec",
+    "zpet": "designer.synthesis.zpet:ZpetSpec",
+    "spiral": "designer.pipeline.stages.spiral:SpiralSpec",
+    "ilc": "designer.synthesis.ilc:IlcSpec",
+    "noilc": "designer.synthesis.noilc.spec:NoilcSpec",
+    "robust_ilc": "designer.pipeline.stages.robust_ilc:RobustIlcSpec",
+    "export": "designer.export.spec:ExportSpec",
 }
 
 #: Problem kinds and the stages they run by default (in order).
 KINDS: dict[str, tuple[str, ...]] = {
-    "spiral_study": ("plant", "trajectory", "disturbances"),
-    "plant_study": ("plant",),
-    "ilc_compare": ("plant", "trajectory", "disturbances"),
-    "campaign": ("plant",),
+    "spiral_study": ("plant", "dob", "trajectory", "disturbances", "spiral", "ilc", "robust_ilc", "export"),
+    "plant_study": ("plant", "dob", "export"),
+    "ilc_compare": ("plant", "dob", "trajectory", "disturbances", "export"),
+    "campaign": ("plant", "dob", "export"),
 }
 
 #: Keys whose frequencies may lie above Nyquist (physical plant modes).

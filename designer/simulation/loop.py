@@ -12,7 +12,7 @@ from designer.errors import SpecError
 from designer.lti._common import check_same_ts
 from designer.lti.statespace import StateSpace, interconnect
 
-__all__ = ["closed_loop", "multirate_plant", "LOOP_INPUTS"]
+__all__ = ["closed_loop", "multirate_plant", "passthrough_controller", "LOOP_INPUTS"]
 
 #: External inputs of :func:`closed_loop`, in order.
 LOOP_INPUTS = ("r", "w", "d", "n")
@@ -96,3 +96,8 @@ def multirate_plant(plant, ts_s: float, factor: int = 2, fast_filter=None) -> St
         conn = {"u_p": ["i", "w"]}
     fast = interconnect(blocks, conn, ["i", "w"], ["y"], name=f"{plant.name}@Ts/{factor}")
     return lift_held(fast, factor).renamed(inputs=("i", "w"), outputs=("y",), name=f"{plant.name}[x{factor} hold]")
+
+
+def passthrough_controller(ts_s: float) -> StateSpace:
+    """Controller ``i = r`` (inputs ``(r, m)``): simulates the plant alone, ``y = P (r + w)``."""
+    return StateSpace([], [], [], [[1.0, 0.0]], ts_s, ("r", "m"), ("i",), "pass-through")

@@ -109,7 +109,7 @@ def _design_loop_pd(plant, cases, q, nominal, gs, notch, loop_spec, dob_spec, la
     from designer.simulation.loop import closed_loop
     from designer.synthesis._freq import SchurResponse, resonance_grid
     from designer.synthesis.dob import DobController
-    from designer.synthesis.pd_design import design_pd, outer_plant
+    from designer.synthesis.pd_design import design_pd, dob_sensitivity, outer_plant
 
     ts = plant.ts_s
     gs_z = gs.to_zpk() if gs is not None else None
@@ -123,11 +123,16 @@ def _design_loop_pd(plant, cases, q, nominal, gs, notch, loop_spec, dob_spec, la
         resp = SchurResponse(p.ss)
         return lambda ff: outer_plant(ff, resp(ff), q, nominal, gs_z, notch)
 
+    def inner(p):
+        resp = SchurResponse(p.ss)
+        return lambda ff: dob_sensitivity(ff, resp(ff), q, nominal, gs_z)
+
     def is_stable(pd):
         ctrl = DobController(pd, q, nominal, shaping=gs, notch=notch, label=label)
         return closed_loop(plant.discrete.ss, ctrl.ss()).max_pole_radius() < 1.0
 
-    return design_pd(f, [outer(p) for p in plants], loop_spec, ts, is_stable, label)
+    return design_pd(f, [outer(p) for p in plants], loop_spec, ts, is_stable, label,
+                     inner_sensitivities=[inner(p) for p in plants])
 
 
 def design_dob(plant, shaping_spec=None, dob_spec=None, loop_spec=None) -> DobDesign:

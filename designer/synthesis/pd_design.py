@@ -40,7 +40,8 @@ from designer.errors import InfeasibleDesignError, SpecError
 from designer.lti.zpk import Zpk
 from designer.problem.fields import check_params, param
 
-__all__ = ["LoopSpec", "Margins", "PdDesign", "CaseLoop", "LoopCheck", "pd_filter", "outer_plant", "loop_margins",
+__all__ = ["LoopSpec", "Margins", "PdDesign", "CaseLoop", "LoopCheck", "pd_filter", "outer_plant", "dob_sensitivity",
+           "loop_margins",
            "design_pd", "check_loop"]
 
 
@@ -51,6 +52,9 @@ class LoopSpec:
     phase_margin_min_deg: float = param(30.0, doc="minimum phase margin", unit="deg", min=0, lt=180)
     gain_margin_min_db: float = param(6.0, doc="minimum gain margin", unit="dB", min=0)
     sensitivity_peak_max_db: float = param(6.0, doc="maximum of |S| = |1/(1 + L)|", unit="dB", gt=0)
+    output_sensitivity_peak_max_db: float | None = param(
+        None, doc="maximum of the sensitivity at the plant output, |1/(1 + P B)| = |S S_DOB| (output disturbance "
+                 "to position; none: no limit)", unit="dB", gt=0)
     crossover_range_hz: tuple[float, ...] = param((100.0, 4000.0), doc="crossover search range", unit="Hz", gt=0)
     zero_ratio_range: tuple[float, ...] = param((0.2, 1.0), doc="PD zero / crossover search range", gt=0)
     derivative_filter_hz: float = param(6000.0, doc="pole f_d of the derivative filter", unit="Hz", gt=0)
@@ -118,6 +122,23 @@ def outer_plant(f_hz, gp, q: Zpk, nominal, shaping=None, notch=None) -> np.ndarr
     return p * notch.freqresp(f) if notch is not None else p
 
 
+def dob_sensitivity(f_hz, gp, q: Zpk, nominal, shaping=None) -> np.ndarray:
+    """Sensitivity of the inner DOB loop, ``S_DOB = (1 - Q z^-m) / (1 + Q G_ni^-1 Gbar_p - Q z^-m)``.
+
+    With the controller written ``i = A r - B m``, the sensitivity at the plant
+    output (output disturbance ``d`` to the position ``y + d``) factors as
+    ``1 / (1 + P B) = S S_DOB`` with ``S = 1/(1 + G_PD P)`` of the PD loop: the
+    two peaks multiply, so the PD design limits the product as well.
+    """
+    from designer.synthesis.dob import q_times_gni_inv
+
+    f = np.asarray(f_hz, float)
+    gb = np.asarray(gp, complex) * (shaping.freqresp(f) if shaping is not None else 1.0)
+    qg = q_times_gni_inv(q, nominal.gni).freqresp(f)
+    qd = q.delay(nominal.delay_total).freqresp(f)
+    return (1 - qd) / (1 + qg * gb - qd)
+
+
 @dataclass(frozen=True)
 class Margins:
     """Stability margins of a loop gain on a grid.
@@ -151,9 +172,11 @@ class Margins:
     gain_margin_f_hz: float
     sensitivity_peak_db: float
     sensitivity_peak_f_hz: float
+    output_sensitivity_peak_db: float = float("nan")
+    output_sensitivity_peak_f_hz: float = float("nan")
 
 
-def loop_margins(f_hz, loop) -> Margins:
+def loop_margins(f_hz, loop, inner_sensitivity=None) -> Margins:
     """Margins of the loop gain ``loop`` sampled on the increasing grid ``f_hz`` (module doc)."""
     f = np.asarray(f_hz, float)
     L = np.asarray(loop, complex)
@@ -180,14 +203,21 @@ def loop_margins(f_hz, loop) -> Margins:
         gm, gmf = float("inf"), float("nan")
     s = -20 * np.log10(np.abs(1 + L))
     js = int(np.argmax(s))
-    return Margins(crossover, int(ix.size), pm0, pmin, gm, gmf, float(s[js]), float(f[js]))
+    so, sof = float("nan"), float("nan")
+    if inner_sensitivity is not None:
+        sout = s + 20 * np.log10(np.abs(np.asarray(inner_sensitivity)))
+        jo = int(np.argmax(sout))
+        so, sof = float(sout[jo]), float(f[jo])
+    return Margins(crossover, int(ix.size), pm0, pmin, gm, gmf, float(s[js]), float(f[js]), so, sof)
 
 
 def _feasible(m: Margins, spec: LoopSpec) -> bool:
     if m.n_crossovers == 0 or (spec.single_crossover and m.n_crossovers != 1):
         return False
+    out_ok = (spec.output_sensitivity_peak_max_db is None or not np.isfinite(m.output_sensitivity_peak_db)
+              or m.output_sensitivity_peak_db <= spec.output_sensitivity_peak_max_db)
     return (m.phase_margin_all_deg >= spec.phase_margin_min_deg and m.gain_margin_db >= spec.gain_margin_min_db
-            and m.sensitivity_peak_db <= spec.sensitivity_peak_max_db)
+            and m.sensitivity_peak_db <= spec.sensitivity_peak_max_db and out_ok)
 
 
 @dataclass(frozen=True)
@@ -234,7 +264,7 @@ class PdDesign:
 
 
 def design_pd(f_hz, outers, spec: LoopSpec, ts_s: float, is_stable: Callable[[Zpk], bool],
-              label: str = "loop") -> PdDesign:
+              label: str = "loop", inner_sensitivities=None) -> PdDesign:
     """Maximise the crossover of ``G_PD P`` under the margin limits (module doc).
 
     Parameters
@@ -252,6 +282,8 @@ def design_pd(f_hz, outers, spec: LoopSpec, ts_s: float, is_stable: Callable[[Zp
         ``is_stable(pd)``: closed-loop stability of the nominal loop by its poles.
     label : str
         Name (messages).
+    inner_sensitivities : sequence of callable, optional
+        ``S_DOB(f)`` per plant (:func:`dob_sensitivity`), for the output-sensitivity limit.
 
     Raises
     ------
@@ -263,6 +295,7 @@ def design_pd(f_hz, outers, spec: LoopSpec, ts_s: float, is_stable: Callable[[Zp
     zi = np.exp(-2j * np.pi * f * ts_s)
     dgrid = (1 - zi) / ts_s * (1 - beta) / (1 - beta * zi)
     p_grid = [o(f) for o in outers]
+    s_grid = [s(f) for s in inner_sensitivities] if inner_sensitivities else [None] * len(p_grid)
     n_eval = 0
 
     def margins_at(fx, r):
@@ -272,7 +305,7 @@ def design_pd(f_hz, outers, spec: LoopSpec, ts_s: float, is_stable: Callable[[Zp
         cx = 1 + dx / (2 * np.pi * r * fx)
         kp = 1.0 / abs(cx * outers[0](np.array([fx]))[0])
         c = kp * (1 + dgrid / (2 * np.pi * r * fx))
-        out = [loop_margins(f, c * p) for p in p_grid]
+        out = [loop_margins(f, c * p, si) for p, si in zip(p_grid, s_grid)]
         n_eval += len(out)
         return kp, out
 
@@ -300,7 +333,8 @@ def design_pd(f_hz, outers, spec: LoopSpec, ts_s: float, is_stable: Callable[[Zp
         raise InfeasibleDesignError(
             f"{label}: no PD with crossover in {list(spec.crossover_range_hz)} Hz and zero ratio in "
             f"{list(spec.zero_ratio_range)} meets phase margin >= {spec.phase_margin_min_deg} deg, gain margin >= "
-            f"{spec.gain_margin_min_db} dB and |S| <= {spec.sensitivity_peak_max_db} dB with a stable closed loop "
+            f"{spec.gain_margin_min_db} dB, |S| <= {spec.sensitivity_peak_max_db} dB and output |S| <= "
+            f"{spec.output_sensitivity_peak_max_db} dB with a stable closed loop "
             f"({len(cands)} candidates met the margins, {rejected} of them unstable); relax the [loop] limits")
     # Local refinement: bisection on f_x for r around the winner.
     step_r = rs[1] / rs[0]
@@ -436,7 +470,8 @@ def check_loop(controller, plants, label: str, loop_spec: LoopSpec, dob_spec) ->
         f = resonance_grid(1.0, nyq * (1 - 1e-5), loop_spec.grid_points, poles, ts, dob_spec.resonance_points)
         gp = ss_freqresp(p.ss, f)
         pside = outer_plant(f, gp, controller.q, controller.nominal, gs, notch)
-        m = loop_margins(f, controller.pd.freqresp(f) * pside)
+        m = loop_margins(f, controller.pd.freqresp(f) * pside,
+                         dob_sensitivity(f, gp, controller.q, controller.nominal, gs))
         gb = gp * (gs.freqresp(f) if gs is not None else 1.0)
         sg = np.abs(controller.q.freqresp(f) * (gb / controller.nominal.freqresp(f) - 1))
         k = int(np.argmax(sg))

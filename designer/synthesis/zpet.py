@@ -50,7 +50,10 @@ class ZpetSpec:
     """ZPET feedforward options (the ``[zpet]`` table)."""
 
     zero_radius_max: float = param(
-        0.95, doc="zeros of G_closed with |z| at or above this are uncancellable (B^-)", gt=0, max=1.0)
+        0.9999, doc="zeros of G_closed with |z| at or above this are uncancellable (B^-)", gt=0, max=1.0)
+    zero_damping_min: float = param(
+        0.25, doc="zeros whose equivalent damping -Re(ln z)/|ln z| is below this are uncancellable (they ring "
+                  "when inverted: zeros near z = -1, notch zeros)", min=0.0, lt=1.0)
     use_efilter: bool = param(True, doc="cascade the E-filter of eq. 3.32")
     beta_e: float | None = param(
         None, doc="E-filter parameter in (-1, 1); default 2 sqrt(2) - 3 (maximally flat)", gt=-1.0, lt=1.0)
@@ -88,7 +91,8 @@ class ZpetDesign:
     cancelled_zeros: np.ndarray
     relative_degree: int
     overall_fir: Fir
-    zero_radius_max: float = field(default=0.95)
+    zero_radius_max: float = field(default=0.9999)
+    beta_e: float | None = None
 
     @property
     def preview_samples(self) -> int:
@@ -129,8 +133,8 @@ def efilter(beta: float, ts_s: float) -> Noncausal:
     return Noncausal(Fir(taps, ts_s), 1, name="E-filter")
 
 
-def zpet_design(closed: Zpk, zero_radius_max: float = 0.95, beta_e: float | None = None,
-                use_efilter: bool = True) -> ZpetDesign:
+def zpet_design(closed: Zpk, zero_radius_max: float = 0.9999, beta_e: float | None = None,
+                use_efilter: bool = True, zero_damping_min: float = 0.25) -> ZpetDesign:
     """ZPET feedforward for a stable closed loop (eq. 3.29-3.31).
 
     Parameters
@@ -139,6 +143,13 @@ def zpet_design(closed: Zpk, zero_radius_max: float = 0.95, beta_e: float | None
         Discrete closed loop from the loop reference to the output; must be stable.
     zero_radius_max : float
         Zeros with ``|z| >= zero_radius_max`` go into ``B^-`` (uncancellable).
+    zero_damping_min : float
+        Zeros whose equivalent continuous damping ``-Re(ln z) / |ln z|`` is
+        below this also go into ``B^-``: inverted, they would be lightly
+        damped poles (a zero near ``z = -1`` rings at Nyquist). Slow real
+        zeros near ``z = +1`` (a PD's lead zero) are well damped and
+        cancelled; counting them as uncancellable would give ``B^-(1)`` near
+        zero and a ``G_overall`` with a large low-frequency curvature.
     beta_e : float, optional
         E-filter parameter; default :data:`MAXFLAT_BETA`.
     use_efilter : bool
@@ -155,7 +166,10 @@ def zpet_design(closed: Zpk, zero_radius_max: float = 0.95, beta_e: float | None
         raise SpecError(f"ZPET needs a stable closed loop (max pole radius {np.max(np.abs(closed.poles)):.6g})")
     ts = closed.ts_s
     z = closed.zeros
-    unc_mask = np.abs(z) >= zero_radius_max
+    with np.errstate(divide="ignore"):
+        lz = np.log(z.astype(complex))
+    damping = np.where(np.abs(z) == 0, 1.0, -lz.real / np.maximum(np.abs(lz), 1e-300))
+    unc_mask = (np.abs(z) >= zero_radius_max) | (damping < zero_damping_min)
     unc, canc = z[unc_mask], z[~unc_mask]
     d = closed.relative_degree
     s = unc.size
@@ -174,8 +188,9 @@ def zpet_design(closed: Zpk, zero_radius_max: float = 0.95, beta_e: float | None
     bm = np.real(np.poly(unc)) if s else np.array([1.0])  # z^s B^-(z^-1) coefficients (monic in z)
     taps = np.convolve(bm, bm[::-1]) / (b1 * b1)
     overall = Fir(taps, ts, s, "G_overall")
-    ef = efilter(MAXFLAT_BETA if beta_e is None else beta_e, ts) if use_efilter else None
-    return ZpetDesign(closed, zp, ef, unc, canc, d, overall, zero_radius_max)
+    beta = (MAXFLAT_BETA if beta_e is None else beta_e) if use_efilter else None
+    ef = efilter(beta, ts) if use_efilter else None
+    return ZpetDesign(closed, zp, ef, unc, canc, d, overall, zero_radius_max, beta)
 
 
 def closed_loop_zpk(ss: StateSpace, input: str = "r", output: str = "y", cancel_tol: float = 1e-9) -> Zpk:

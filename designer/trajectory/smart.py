@@ -11,9 +11,19 @@ depends only on ``rho = y_f / (v_f t_f)``. The acceleration never changes sign
 (``a >= 0``: the head never slows during acceleration) iff
 ``0.4 <= rho <= 0.6``. For a peak acceleration equal to the limit,
 ``t_f = v_f max(g_rho) / a_max`` and the acceleration distance is
-``y_f = rho max(g_rho) v_f^2 / a_max``; :func:`design_smart` chooses ``rho``
-to minimise ``y_f``, which makes the constant-speed writing region as long
-as possible.
+``y_f = rho max(g_rho) v_f^2 / a_max``.
+
+:func:`design_smart` offers two choices of ``rho`` (report 1.3: "minimize the
+acceleration region and ensure smooth settling when entering the constant
+speed spiral writing region"):
+
+* ``"smooth_entry"`` (default): the jerk ``a'(t_f) = (v_f / t_f^2)(60 rho - 36)``
+  vanishes only for ``rho = 0.6``, so the acceleration ends without a jerk step
+  where writing begins; ``y_f = 1.067 v_f^2 / a_max``, the shortest
+  acceleration region with a smooth entry. (With the NSS loop the entry
+  transient is then below 1e-4 TP instead of 2e-3 TP.)
+* ``"min_distance"``: ``rho`` minimising ``y_f`` (``rho = 0.42``,
+  ``y_f = 0.711 v_f^2 / a_max``), ending with a jerk step.
 """
 
 from __future__ import annotations
@@ -94,7 +104,7 @@ class SmartSegment:
         return y, v, a
 
 
-def design_smart(v_f: float, a_max: float, rho: float | None = None) -> SmartSegment:
+def design_smart(v_f: float, a_max: float, rho: float | None = None, objective: str = "smooth_entry") -> SmartSegment:
     """SMART segment reaching speed ``v_f`` with peak acceleration ``a_max``.
 
     Parameters
@@ -104,8 +114,10 @@ def design_smart(v_f: float, a_max: float, rho: float | None = None) -> SmartSeg
     a_max : float
         Acceleration limit [track/s^2] (> 0); the peak equals it.
     rho : float, optional
-        Fixed shape parameter in [0.4, 0.6] (0.5 is the symmetric bell).
-        By default the one minimising the acceleration distance.
+        Fixed shape parameter in [0.4, 0.6] (0.5 is the symmetric bell);
+        overrides ``objective``.
+    objective : {"smooth_entry", "min_distance"}
+        How ``rho`` is chosen when not given (see the module doc).
 
     Returns
     -------
@@ -113,6 +125,10 @@ def design_smart(v_f: float, a_max: float, rho: float | None = None) -> SmartSeg
     """
     if not (v_f > 0 and a_max > 0):
         raise SpecError("SMART needs a positive speed and acceleration limit")
+    if rho is None and objective == "smooth_entry":
+        rho = RHO_MAX
+    elif rho is None and objective != "min_distance":
+        raise SpecError(f"SMART objective must be 'smooth_entry' or 'min_distance', got {objective!r}")
     if rho is None:
         from scipy.optimize import minimize_scalar
 

@@ -3,7 +3,8 @@
 One trial (one period, 1 s by default) is::
 
     SMART acceleration (eq. 3.1)      OD -> start of the writing region
-    constant speed (spiral writing)   the writing region (mask available)
+    constant speed (spiral writing)   the writing region (mask available), ending
+                                      ``writing_end_guard_s`` before the deceleration
     maximum deceleration              -> ID, at rest
     dwell at the ID
     fast return to the OD             |a| = a_max, |v| <= return factor x writing speed
@@ -16,6 +17,7 @@ towards the ID. The trial is repeated identically for ``J`` trials.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -37,9 +39,13 @@ class TrajectorySpec:
     return_speed_factor: float = param(2.0, doc="maximum return speed / writing speed", gt=0)
     dwell_id_s: float = param(0.05, doc="settling time at the ID before the return", unit="s", min=0)
     period_s: float = param(1.0, doc="length of one trial (one spiral)", unit="s", gt=0)
+    smart_objective: Literal["smooth_entry", "min_distance"] = param(
+        "smooth_entry", doc="SMART shape: shortest acceleration ending without a jerk step, or shortest overall")
     smart_rho: float | None = param(
-        None, doc="SMART shape y_f/(v_f t_f) in [0.4, 0.6]; default: minimum acceleration distance",
-        min=0.4, max=0.6)
+        None, doc="SMART shape y_f/(v_f t_f) in [0.4, 0.6]; overrides smart_objective", min=0.4, max=0.6)
+    writing_end_guard_s: float = param(
+        1e-4, doc="writing stops this long before the deceleration (the zero-phase feedforward acts on the "
+                  "deceleration step that many samples early)", unit="s", min=0)
 
     def __post_init__(self):
         check_params(self)
@@ -69,7 +75,7 @@ class Trajectory:
         Samples inside the constant-speed writing region.
     phases : dict
         ``{phase: (t_start_s, t_end_s)}`` for ``acceleration, writing,
-        deceleration, dwell_id, return, dwell_od``.
+        writing_guard, deceleration, dwell_id, return, dwell_od``.
     smart : SmartSegment
         The acceleration segment.
     spec : TrajectorySpec
@@ -144,7 +150,7 @@ def build_trajectory(spec: TrajectorySpec, ts_s: float) -> Trajectory:
     v = spec.speed_in_s * tpi  # track/s
     amax = spec.accel_max_in_s2 * tpi  # track/s^2
     stroke = spec.stroke_in * tpi  # track
-    smart = design_smart(v, amax, spec.smart_rho)
+    smart = design_smart(v, amax, spec.smart_rho, spec.smart_objective)
     d_dec = v * v / (2 * amax)
     writing_len = stroke - smart.y_f - d_dec
     if writing_len <= 0:
@@ -179,7 +185,7 @@ def build_trajectory(spec: TrajectorySpec, ts_s: float) -> Trajectory:
     m = (t >= t_acc) & (t < t_dec0)
     y[m] = smart.y_f + v * (t[m] - t_acc)
     vel[m] = v
-    writing = m.copy()
+    writing = m & (t < t_dec0 - spec.writing_end_guard_s)
     m = (t >= t_dec0) & (t < t_id)
     tau = t[m] - t_dec0
     y_dec0 = smart.y_f + writing_len
@@ -209,7 +215,8 @@ def build_trajectory(spec: TrajectorySpec, ts_s: float) -> Trajectory:
     # t >= t_ret1: at the OD (y = 0), already zero.
     phases = {
         "acceleration": (0.0, t_acc),
-        "writing": (t_acc, t_dec0),
+        "writing": (t_acc, t_dec0 - spec.writing_end_guard_s),
+        "writing_guard": (t_dec0 - spec.writing_end_guard_s, t_dec0),
         "deceleration": (t_dec0, t_id),
         "dwell_id": (t_id, t_ret0),
         "return": (t_ret0, t_ret1),

@@ -1,0 +1,150 @@
+"""Primal-dual active-set solve of the NOILC QP on a guessed active set (polish and warm start).
+
+Interior points approach weakly active constraints only as ``sqrt(mu)``
+(the update differed by 1e-6..1e-4 relative between Clarabel and the
+structured IPM on the stand-in loop at tolerances 1e-10..1e-13). Given a
+guess of the active set ``A`` (from an interior-point iterate, from the
+violations of the unconstrained update, or from the previous trial), the
+equality-constrained QP
+
+    min 1/2 v'Hv + g'v   s.t.  E_A v = b_A
+
+is solved to rounding by iterative refinement of its KKT system with the
+regularised matrix ``[[H, E_A'], [E_A, -I/sigma]]`` as preconditioner (the
+proximal method of multipliers; each step is one penalised solve
+``(H + sigma E_A' E_A) dv = r_v + sigma E_A' r_y``). Rows whose multiplier
+has the wrong sign leave ``A``, violated rows join it (primal-dual
+active-set step, Hintermueller, Ito & Kunisch, SIAM J. Optim. 13, 2003) and
+the solve repeats. On success the point satisfies the KKT conditions of the
+full QP, i.e. it is the optimum (the QP is strictly convex).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["ActiveSetResult", "active_set_solve"]
+
+
+@dataclass(frozen=True)
+class ActiveSetResult:
+    """Outcome of :func:`active_set_solve`.
+
+    Parameters
+    ----------
+    v : ndarray (N,)
+        Update.
+    lam : ndarray (N, n_rows)
+        Signed multipliers (zero off the active set).
+    success : bool
+        True if the active set was confirmed (signs and feasibility within tolerance).
+    rounds : int
+        Active-set rounds (one penalised factorisation each).
+    refinements : int
+        Refinement steps in total (one penalised solve each).
+    """
+
+    v: np.ndarray
+    lam: np.ndarray
+    success: bool
+    rounds: int
+    refinements: int
+
+
+def active_set_solve(grad, apply_all, make_solver, lo, hi, v, lam, act_lo, act_hi, *, sigma: float,
+                     g_scale: float, tol: float = 1e-9, max_rounds: int = 8, max_refine: int = 40,
+                     loose: float = 1e-7) -> ActiveSetResult:
+    """Solve the QP by active-set rounds starting from ``(v, lam)`` and the guess ``act_lo | act_hi``.
+
+    Parameters
+    ----------
+    grad : callable
+        ``grad(v, w, lam) -> H v + g + E' lam`` (N,), with ``w = apply_all(v)``.
+    apply_all : callable
+        ``apply_all(v) -> w`` (N, 1 + n_rows): ``[Gp v, E v]``.
+    make_solver : callable
+        ``make_solver(penalty) -> solve``; ``penalty`` (N, n_rows) holds
+        ``sigma`` on active rows; ``solve(f, q) -> (dv, dw)`` minimises
+        ``1/2 dv'(H + E' diag(penalty) E) dv + f'dv + q . (E dv)`` and
+        returns ``dw = apply_all(dv)``.
+    lo, hi : ndarray (N, n_rows)
+        Scaled bounds (``+-inf`` where absent).
+    v, lam : ndarray
+        Starting point and signed multipliers.
+    act_lo, act_hi : ndarray of bool (N, n_rows)
+        Guess of the active lower / upper bounds.
+    sigma : float
+        Penalty of the preconditioner.
+    g_scale : float
+        Scale of the gradient for the stationarity test.
+    tol : float
+        Feasibility [fraction of the limit] and multiplier-sign tolerance
+        (relative to the largest multiplier).
+    max_rounds, max_refine : int
+        Limits on active-set rounds and refinement steps per round; the
+        rounds also stop (``success=False``) when the number of changed rows
+        fails to decrease twice in a row.
+    loose : float
+        Residual at which a round stops refining to test the active set;
+        the last round refines to rounding.
+    """
+    v = np.array(v, float)
+    lam = np.where(act_lo | act_hi, lam, 0.0)
+    n_ref = 0
+    fin_lo, fin_hi = np.isfinite(lo), np.isfinite(hi)
+    n_changes = []
+    for rnd in range(1, max_rounds + 1):
+        act = act_lo | act_hi
+        b = np.where(act_hi, hi, np.where(act_lo, lo, 0.0))
+        b_scale = 1.0 + (np.abs(b[act]).max() if act.any() else 0.0)
+        solve = make_solver(np.where(act, sigma, 0.0))
+        w = apply_all(v)
+        best, stall, final = np.inf, 0, False
+        for _ in range(max_refine):
+            r_y = np.where(act, b - w[:, 1:], 0.0)
+            r_v = -grad(v, w, lam)
+            err = max(np.abs(r_v).max() / g_scale, np.abs(r_y).max() / b_scale)
+            if err <= 1e-15:
+                break
+            if err <= loose and not final:
+                # Test the active set before refining to rounding.
+                ev = w[:, 1:]
+                lam_tol = tol * max(np.abs(lam).max(), 1e-300)
+                with np.errstate(invalid="ignore"):
+                    changed = ((act_hi & (lam < -lam_tol)) | (act_lo & (lam > lam_tol))
+                               | (~act & fin_hi & (ev > hi + tol)) | (~act & fin_lo & (ev < lo - tol))).any()
+                if changed:
+                    break
+                final = True
+            if err < 0.5 * best:
+                best, stall = err, 0
+            else:
+                stall += 1
+                if stall >= 2:
+                    break  # rounding floor reached
+            dv, dw = solve(-r_v, -sigma * r_y)
+            n_ref += 1
+            lam = lam + np.where(act, sigma * (dw[:, 1:] - r_y), 0.0)
+            v = v + dv
+            w = w + dw
+        ev = apply_all(v)[:, 1:]
+        lam_tol = tol * max(np.abs(lam).max(), 1e-300)
+        wrong_hi = act_hi & (lam < -lam_tol)
+        wrong_lo = act_lo & (lam > lam_tol)
+        with np.errstate(invalid="ignore"):
+            viol_hi = ~act & fin_hi & (ev > hi + tol)
+            viol_lo = ~act & fin_lo & (ev < lo - tol)
+        if not (wrong_hi.any() or wrong_lo.any() or viol_hi.any() or viol_lo.any()):
+            # Confirmed active set; success only if its KKT system was solved accurately.
+            return ActiveSetResult(v, lam, bool(final or best <= 1e-12), rnd, n_ref)
+        act_hi = (act_hi & ~wrong_hi) | viol_hi
+        act_lo = (act_lo & ~wrong_lo) | viol_lo
+        lam = np.where(act_lo | act_hi, lam, 0.0)
+        # Give up early when the rounds do not settle (the primal-dual active-set step is not
+        # globally convergent for general QPs): two rounds in a row without fewer changes.
+        n_changes.append(int(wrong_hi.sum() + wrong_lo.sum() + viol_hi.sum() + viol_lo.sum()))
+        if len(n_changes) >= 3 and n_changes[-1] >= n_changes[-2] >= n_changes[-3]:
+            return ActiveSetResult(v, lam, False, rnd, n_ref)
+    return ActiveSetResult(v, lam, False, max_rounds, n_ref)
