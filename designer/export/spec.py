@@ -53,7 +53,8 @@ class ExportSpec:
     floor_db : float or None
         If given, grid points where the float64 response is more than
         ``-floor_db`` dB below its peak are left out of the error maxima
-        (e.g. the bottom of a deep notch). ``None``: every point counts.
+        (e.g. the bottom of a deep notch, the nulls of Q_ILC); default -80 dB.
+        ``None``: every point counts.
     preserve_structure : bool
         Round so that zeros and poles exactly at ``z = 1`` or ``z = -1``
         (integrators, the Nyquist zeros of the bilinear Q filter, the double
@@ -74,8 +75,8 @@ class ExportSpec:
     f_min_hz: float = param(1.0, doc="lowest frequency of the verification grid (it ends at Nyquist)",
                             unit="Hz", gt=0)
     n_points: int = param(2000, doc="points of the logarithmic verification grid", min=10, max=200_000)
-    floor_db: float | None = param(None, doc="leave out grid points this far below the response peak "
-                                             "(negative; default: every point counts)", unit="dB", lt=0)
+    floor_db: float | None = param(-80.0, doc="leave out grid points this far below the response peak "
+                                             "(negative; none: every point counts)", unit="dB", lt=0)
     preserve_structure: bool = param(True, doc="keep zeros/poles at z = +-1 and an FIR's DC gain exact")
 
     def __post_init__(self):

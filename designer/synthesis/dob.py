@@ -175,6 +175,10 @@ class DobController:
         Notch filters after the PD (standard-DOB baseline).
     label : str
         ``"shaped"`` or ``"standard"`` (or any name).
+    q_gni_inv_filter : Zpk or None
+        ``Q G_ni^-1`` as implemented, when it is not the exact product of
+        ``q`` and ``G_ni^-1`` (the exported, quantised filter the firmware
+        runs); by default it is formed from ``q`` and ``nominal``.
     """
 
     pd: Zpk
@@ -183,6 +187,7 @@ class DobController:
     shaping: Sos | None = None
     notch: Sos | None = None
     label: str = field(default="dob")
+    q_gni_inv_filter: Zpk | None = None
 
     def __post_init__(self):
         from designer.lti._common import check_same_ts
@@ -200,7 +205,9 @@ class DobController:
 
     @property
     def q_gni_inv(self) -> Zpk:
-        """``Q G_ni^-1`` (exact cancellation at ``z = -1``)."""
+        """``Q G_ni^-1`` (exact cancellation at ``z = -1``), or the implemented filter if given."""
+        if self.q_gni_inv_filter is not None:
+            return self.q_gni_inv_filter
         return q_times_gni_inv(self.q, self.nominal.gni)
 
     @property

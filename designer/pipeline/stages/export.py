@@ -161,15 +161,48 @@ def run(ctx) -> StageOutput:
                                f"{spec.tolerance_deg:g} deg)")
     coeffs = {"export": {"word_length_bits": spec.word_length_bits, "post_shift": spec.post_shift,
                          "filters": {n: quantized_record(qf) for n, qf in ver.quantized.items()}}}
+    blocks = [Text(text), table, _figure(ver)]
+    loop_summary = _closed_loop_check(ctx, spec, blocks, certs)
     n_fail = sum(1 for c in certs if not c.passed)
     return StageOutput(
         summary={"export": {"n_filters": len(ver.filters), "word_length_bits": spec.word_length_bits,
-                            "all_passed": ver.passed, "filters": summ}},
+                            "all_passed": ver.passed, "filters": summ, **loop_summary}},
         coefficients=coeffs,
-        section=ReportSection(TITLE, (Text(text), table, _figure(ver))),
+        section=ReportSection(TITLE, tuple(blocks)),
         certificates=certs,
         headline=[f"export: {len(ver.filters)} filter(s) -> coefficients.h ({', '.join(spec.variants)}; {fx}); "
                   + ("all quantised responses within tolerance" if not n_fail else f"{n_fail} check(s) FAILED")],
         files={"coefficients.h": header.encode("ascii")},
         data=ver,
     )
+
+
+def _closed_loop_check(ctx, spec, blocks: list, certs: list) -> dict:
+    """Repeat the single-spiral simulation with the quantised shaped-DOB controller (if those stages ran)."""
+    if not all(k in ctx.results for k in ("plant", "dob", "trajectory", "disturbances", "spiral")):
+        return {}
+    from designer.export.closed_loop import resimulate_quantized
+
+    plant = ctx.data("plant")
+    tr = ctx.data("trajectory")
+    ctrl = ctx.data("dob").shaped
+    sp = ctx.data("spiral")
+    variants = tuple(v for v in ("f32", "fixed") if v in spec.variants)
+    chk = resimulate_quantized(ctrl, plant.discrete.ss, sp.u1_shaped, tr.pos_track, tr.writing_mask,
+                               ctx.data("disturbances").trial(0), spec, variants)
+    base = chk.row("f64")
+    label = {"f64": "float64 (design)", "f32": "float32", "fixed": spec.fixed_label}
+    rows = tuple((label[r["variant"]], f"{r['max_pole_radius']:.7f}", f"{r['deterministic_writing_max_tp']:.3e}",
+                  f"{r['noisy_max_tp']:.5f}", f"{r['noisy_std_tp']:.5f}", f"{r['max_deviation_tp']:.2e}")
+                 for r in chk.rows)
+    blocks.append(Table(("controller", "max closed-loop pole radius", "deterministic writing max |e| [TP]",
+                         "noisy writing max |e| [TP]", "noisy writing sigma [TP]", "max |e - e_float64| [TP]"),
+                        rows, "Single-spiral simulation repeated with the quantised shaped-DOB controller "
+                              "(same reference and disturbance realisation)"))
+    for r in chk.rows[1:]:
+        ok = (r["max_pole_radius"] < 1 and r["max_deviation_tp"] <= 1e-3
+              and r["noisy_std_tp"] <= 1.01 * base["noisy_std_tp"])
+        certs.append(Certificate(f"closed loop with {label[r['variant']]} coefficients writes the same spiral", ok,
+                                 f"max |e - e_float64| = {r['max_deviation_tp']:.2e} TP, pole radius "
+                                 f"{r['max_pole_radius']:.7f}", "<= 1e-3 TP, sigma within 1 %, stable"))
+    return {"closed_loop": {r["variant"]: {k: v for k, v in r.items() if k != "variant"} for r in chk.rows}}

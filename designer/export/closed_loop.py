@@ -1,0 +1,106 @@
+"""The closed-loop simulation repeated with the exported (quantised) coefficients.
+
+The frequency-response checks of :mod:`designer.export.verify` bound each
+filter's error; this module answers the question a servo engineer asks next:
+does the loop still write the same spiral with the coefficients the DSP will
+run? The shaped-DOB controller is rebuilt from the float32 or fixed-point
+filters (the exported ``Q G_ni^-1`` itself, not a product recomputed from the
+quantised ``Q``), and the single-spiral study is simulated again on the same
+reference and disturbance realisation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+__all__ = ["QuantizedLoopCheck", "quantized_controller", "resimulate_quantized"]
+
+
+def quantized_controller(ctrl, spec, variant: str):
+    """A :class:`~designer.synthesis.dob.DobController` with quantised filters.
+
+    Parameters
+    ----------
+    ctrl : DobController
+        The float64 design.
+    spec : ExportSpec
+        Word length, post-shift, structure preservation.
+    variant : {"f32", "fixed"}
+        Which coefficients.
+    """
+    from designer.export.quantize import quantized_copy
+
+    def qc(f):
+        return None if f is None else quantized_copy(f, variant, spec.word_length_bits, spec.post_shift,
+                                                     spec.preserve_structure)
+
+    return replace(ctrl, pd=qc(ctrl.pd), q=qc(ctrl.q), shaping=qc(ctrl.shaping), notch=qc(ctrl.notch),
+                   q_gni_inv_filter=qc(ctrl.q_gni_inv), label=f"{ctrl.label} [{variant}]")
+
+
+@dataclass(frozen=True)
+class QuantizedLoopCheck:
+    """Single-spiral metrics with the float64, float32 and fixed-point controllers.
+
+    Parameters
+    ----------
+    rows : tuple of dict
+        Per variant: ``variant``, ``max_pole_radius``, ``deterministic_writing_max_tp``,
+        ``noisy_max_tp``, ``noisy_std_tp``, ``max_deviation_tp`` (largest
+        difference of the error from the float64 loop's, same disturbances).
+    """
+
+    rows: tuple
+
+    def row(self, variant: str) -> dict:
+        """Metrics of one variant."""
+        return next(r for r in self.rows if r["variant"] == variant)
+
+
+def resimulate_quantized(ctrl, plant_ss, u_ref, y_d, writing_mask, disturbance, spec,
+                         variants=("f32", "fixed")) -> QuantizedLoopCheck:
+    """Repeat the deterministic and one noisy single-spiral run with quantised coefficients.
+
+    Parameters
+    ----------
+    ctrl : DobController
+        The float64 controller.
+    plant_ss : StateSpace
+        The plant model.
+    u_ref : numpy.ndarray
+        Loop reference (the ZPET output, computed in float64 as the DSP's
+        feedforward table would be) [track].
+    y_d : numpy.ndarray
+        Reference trajectory [track].
+    writing_mask : numpy.ndarray of bool
+        Writing-region samples.
+    disturbance : Disturbance
+        One realisation (the same for every variant).
+    spec : ExportSpec
+        Quantisation options.
+    variants : tuple of str
+        Quantised variants besides float64.
+    """
+    from designer.simulation.engine import LoopSimulator
+    from designer.simulation.loop import closed_loop
+
+    rows = []
+    base_det = base_noisy = None
+    for v in ("f64",) + tuple(variants):
+        c = ctrl if v == "f64" else quantized_controller(ctrl, spec, v)
+        css = c.ss()
+        rad = closed_loop(plant_ss, css).max_pole_radius()
+        sim = LoopSimulator(plant_ss, css)
+        det = y_d - sim.run(u_ref).y_track
+        res = sim.run(u_ref, disturbance.w_a, disturbance.d_track, disturbance.n_track)
+        noisy = y_d - res.y_track - disturbance.d_track
+        if v == "f64":
+            base_det, base_noisy = det, noisy
+        dev = float(max(np.max(np.abs(det - base_det)), np.max(np.abs(noisy - base_noisy))))
+        rows.append({"variant": v, "max_pole_radius": float(rad),
+                     "deterministic_writing_max_tp": float(np.max(np.abs(det[writing_mask]))),
+                     "noisy_max_tp": float(np.max(np.abs(noisy[writing_mask]))),
+                     "noisy_std_tp": float(np.std(noisy[writing_mask])), "max_deviation_tp": dev})
+    return QuantizedLoopCheck(tuple(rows))

@@ -1,0 +1,138 @@
+"""ZPET-ILC (report chapter 4) and the robust variants (chapter 5) on the main problem's loop."""
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from designer.cli import main
+from designer.pipeline.context import RunContext
+from designer.pipeline.registry import load_stage
+from designer.problem.load import load_problem
+from designer.simulation.engine import LoopSimulator
+from designer.simulation.loop import passthrough_controller
+from designer.simulation.trials import TrialSetup, run_ilc, theorem41_check
+from designer.synthesis.ilc import (convergence_certificate, lifted_convergence_norm, q_bandwidth_hz, q_ilc,
+                                    q_ilc_response)
+
+ROOT = Path(__file__).resolve().parents[1]
+MAIN = ROOT / "problems" / "nss_spiral.toml"
+
+
+@pytest.fixture(scope="module")
+def ctx():
+    c = RunContext(load_problem(MAIN))
+    for name in ("plant", "dob", "trajectory", "disturbances", "spiral", "ilc"):
+        c.results[name] = load_stage(name).run(c)
+    return c
+
+
+def _setup(ctx, y_scale=1.0, q=None):
+    sp, tr = ctx.data("spiral"), ctx.data("trajectory")
+    base = ctx.data("ilc").setup
+    yd = tr.pos_track * y_scale
+    return TrialSetup(sp.sim_shaped, yd, sp.zpet_shaped.apply(yd), ctx.data("disturbances"), base.learning,
+                      q or base.q, base.model_sim, base.plant_sim, tr.writing_mask)
+
+
+def test_q_ilc_is_zero_phase_unit_dc_and_matches_closed_form():
+    ts = 1 / 26400
+    for betas in ((), (-0.3, -0.7), (0.2, -0.5, -0.9)):
+        q = q_ilc(betas, ts)
+        taps = q.causal.taps
+        assert np.allclose(taps, taps[::-1]) and q.preview_samples == (taps.size - 1) // 2
+        assert q.dcgain() == pytest.approx(1.0, abs=1e-14)
+        f = np.linspace(0, 13200, 500)
+        h = q.freqresp(f)
+        np.testing.assert_allclose(h.imag, 0, atol=1e-12)
+        np.testing.assert_allclose(h.real, q_ilc_response(betas, f, ts), atol=1e-12)
+        assert np.all(h.real >= -1e-12)
+    # each zero pair sits at arccos(beta)
+    b = -0.3
+    fz = np.arccos(b) / (2 * np.pi * ts)
+    assert abs(q_ilc((b,), ts).freqresp([fz])[0]) < 1e-12
+    assert q_bandwidth_hz((-0.3, -0.7), ts) < q_bandwidth_hz((), ts)
+
+
+def test_theorem_41_identity_and_nu_rejection(ctx):
+    # eq. 4.6 on simulated trials; the reference is scaled to 1000 tracks so that the errors are not small
+    # differences of 1.7e5-track positions (the identity is linear, the scale does not matter to it)
+    th = theorem41_check(_setup(ctx, y_scale=1000 / 170000))
+    assert th.max_rel_residual < 1e-9
+    assert th.nu_rel_effect < 1e-9
+
+
+def test_deterministic_ilc_l2_monotone(ctx):
+    h = run_ilc(_setup(ctx), 8, "plain", rro_scale=0.0, nonrepeatable=False)
+    assert np.all(np.diff(h.l2_tp) <= 1e-9 * h.l2_tp[0])
+    assert h.l2_tp[-1] < 0.7 * h.l2_tp[0]
+
+
+def test_certificate_of_the_main_design(ctx):
+    s = ctx.output("ilc").summary["ilc"]["convergence"]
+    assert s["nominal_passed"] and s["nominal_rho_max"] <= 1 + 1e-9
+    assert s["cases_passed"] == s["cases_total"] - len(s["unstable_cases"])  # every stable case certified
+    cert = ctx.data("ilc").certificate
+    for cid in s["unstable_cases"]:
+        assert not cert.case_passed(cid)
+
+
+def test_certificate_fails_without_q_and_detects_divergence(ctx):
+    # no Q and the report's nominal L: beyond ~5 kHz Re(L T_u) < 0 on the true plant -> rho > 1
+    setup = _setup(ctx)
+    lnom = ctx.data("spiral").zpet_shaped.zpet
+    cases = {k: v for k, v in ctx.data("ilc").case_tu.items() if v is not None}
+    nominal = next(iter(cases))
+    one = lambda f: np.ones_like(np.asarray(f, float))  # noqa: E731
+    cert = convergence_certificate(one, lnom.freqresp, {nominal: cases[nominal]}, 0.05)
+    assert not cert.passed and cert.rho_max[nominal] > 1.01
+    # and indeed the simulated learning grows without bound
+    from designer.lti import Fir, Noncausal
+
+    bad = dataclasses.replace(setup, learning=lnom, q=Noncausal(Fir([1.0], setup.q.ts_s), 0))
+    h = run_ilc(bad, 40, "plain", rro_scale=0.0, nonrepeatable=False)
+    assert h.l2_tp[-1] > 10 * np.min(h.l2_tp)
+
+
+def test_run_stops_with_a_clear_message_for_a_bad_design(tmp_path, capsys):
+    code = main(["run", str(MAIN), "--out", str(tmp_path / "o"), "--quiet", "--stages", "ilc",
+                 "--set", "ilc.use_q=false", "--set", 'ilc.learning_model="nominal"'])
+    err = capsys.readouterr().err
+    assert code == 6, err
+    assert "ILC convergence certificate failed" in err and "diverge" in err
+    assert not (tmp_path / "o").exists()  # nothing written
+
+
+def test_lifted_norm_matches_an_explicit_matrix():
+    ts = 1 / 26400
+    from designer.lti import Fir, Noncausal
+
+    q = q_ilc((-0.3,), ts)
+    l = Noncausal(Fir([0.5, 1.0, 0.25], ts), 1)
+    h = 0.6 ** np.arange(40)
+    n = 40
+    import scipy.linalg as sla
+
+    t = sla.toeplitz(h, np.zeros(n))
+
+    def conv_matrix(fir: Noncausal):
+        m = np.zeros((n, n))
+        for k, c in enumerate(fir.causal.taps):
+            m += c * np.eye(n, k=fir.preview_samples - k)
+        return m
+
+    expect = np.linalg.norm(np.eye(n) - conv_matrix(q) @ conv_matrix(l) @ t, 2)
+    assert lifted_convergence_norm(q, l, h, n) == pytest.approx(expect, rel=1e-12)
+
+
+@pytest.mark.slow
+def test_robust_variants_reach_the_reference_and_plain_does_not(ctx):
+    out = load_stage("robust_ilc").run(ctx)
+    r = out.summary["ilc"]["robust"]
+    ref = r["reference_l2_tp"]
+    for m in ("averaging", "error_estimation", "disturbance_estimation"):
+        assert r[m]["within_band"], (m, r[m]["final_l2_tp"], ref)
+        assert r[m]["final_l2_tp"] < r["plain"]["final_l2_tp"]
+    assert not r["plain"]["within_band"]
+    assert 3.5 < ref < 5.0  # the report: 4.18
