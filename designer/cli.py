@@ -12,6 +12,7 @@ import argparse
 import sys
 import time
 import traceback
+from pathlib import Path
 
 from designer import __version__
 from designer.errors import EXIT_CODES, DesignerError
@@ -35,6 +36,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default=None, help="output directory (default reports/<problem name>/)")
     r.add_argument("--quiet", action="store_true", help="no progress display and no final summary")
     r.add_argument("--stages", default=None, help="comma-separated stages to run (with their prerequisites)")
+    r.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run campaign stages on this Dask scheduler (default: an embedded local cluster)")
 
     sub.add_parser("check", parents=[common], help="validate the problem file only")
 
@@ -93,10 +96,15 @@ def _run(args) -> int:
             if s not in STAGES:
                 raise SpecError(f"unknown stage '{s}'; {suggest_key(s, list(STAGES))}", key="--stages")
         problem = replace(problem, stages=names)
+    from designer.campaign.execute import execution
+
     progress = Progress(quiet=args.quiet)
     t0 = time.perf_counter()
-    result = run_stages(problem, progress)
-    out = write_outputs(result, args.out or default_out_dir(problem))
+    out_dir = Path(args.out) if args.out else default_out_dir(problem)
+    # campaign results stream beside the outputs (these are written atomically only at the end)
+    with execution(scheduler=args.scheduler, store_dir=out_dir.parent / f"{out_dir.name}.campaign"):
+        result = run_stages(problem, progress)
+    out = write_outputs(result, out_dir)
     if not args.quiet:
         total = time.perf_counter() - t0
         print(f"designer: {problem.name} done in {total:.1f} s; outputs in {out}/")
@@ -109,7 +117,18 @@ def _run(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``designer`` console script."""
+    """Entry point of the ``designer`` console script.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit code.
+    """
     args = _parser().parse_args(argv)
     try:
         if args.command == "keys":

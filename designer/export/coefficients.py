@@ -19,7 +19,13 @@ __all__ = ["filter_record", "sos_record", "zpk_record", "fir_record", "floats", 
 
 
 def floats(x) -> list:
-    """Plain Python floats (nested lists) for JSON."""
+    """Plain Python floats (nested lists) for JSON.
+
+    Parameters
+    ----------
+    x : array_like
+        Numbers.
+    """
     a = np.asarray(x, dtype=float)
     return a.tolist()
 
@@ -33,7 +39,13 @@ def _roots(r: np.ndarray) -> dict:
 
 
 def zpk_record(z: Zpk) -> dict:
-    """Record of a :class:`Zpk` (roots sorted; discrete ones also as SOS)."""
+    """Record of a :class:`Zpk` (roots sorted; discrete ones also as SOS).
+
+    Parameters
+    ----------
+    z : Zpk
+        The system.
+    """
     rec = {"form": "zpk", "ts_s": z.ts_s, "zeros": _roots(z.zeros), "poles": _roots(z.poles), "gain": float(z.gain),
            "shape": [int(z.zeros.size), int(z.poles.size)]}
     if z.ts_s is not None:
@@ -42,13 +54,27 @@ def zpk_record(z: Zpk) -> dict:
 
 
 def sos_record(s: Sos) -> dict:
-    """Record of an :class:`Sos`: ``sections`` rows ``[b0, b1, b2, 1, a1, a2]`` in ``z^-1``."""
+    """Record of an :class:`Sos`: ``sections`` rows ``[b0, b1, b2, 1, a1, a2]`` in ``z^-1``.
+
+    Parameters
+    ----------
+    s : Sos
+        The filter.
+    """
     return {"form": "sos", "ts_s": s.ts_s, "shape": list(s.sections.shape), "sections": floats(s.sections),
             "delay_samples": int(s.delay_samples)}
 
 
 def fir_record(f: Fir, preview: int | None = None) -> dict:
-    """Record of a :class:`Fir` (``y[k] = sum_i taps[i] x[k + preview - i]``)."""
+    """Record of a :class:`Fir` (``y[k] = sum_i taps[i] x[k + preview - i]``).
+
+    Parameters
+    ----------
+    f : Fir
+        The filter.
+    preview : int, optional
+        Preview in samples (default: the FIR's own).
+    """
     return {"form": "fir", "ts_s": f.ts_s, "shape": [int(f.taps.size)], "taps": floats(f.taps),
             "preview_samples": int(f.preview_samples if preview is None else preview)}
 

@@ -76,7 +76,15 @@ def section_ss(num, den, ts_s: float | None) -> StateSpace:
 
 
 def delay_ss(n: int, ts_s: float) -> StateSpace:
-    """Pure delay ``z^-n`` as a shift register (``n`` states)."""
+    """Pure delay ``z^-n`` as a shift register (``n`` states).
+
+    Parameters
+    ----------
+    n : int
+        Delay in samples.
+    ts_s : float
+        Sample time [s].
+    """
     if n == 0:
         return StateSpace(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), [[1.0]], ts_s)
     a = np.diag(np.ones(n - 1), -1)
@@ -88,7 +96,13 @@ def delay_ss(n: int, ts_s: float) -> StateSpace:
 
 
 def sos_to_ss(sos) -> StateSpace:
-    """Cascade realisation of a :class:`~designer.lti.sos.Sos` (delay first)."""
+    """Cascade realisation of a :class:`~designer.lti.sos.Sos` (delay first).
+
+    Parameters
+    ----------
+    sos : Sos
+        Discrete filter.
+    """
     blocks = []
     if sos.delay_samples:
         blocks.append(delay_ss(sos.delay_samples, sos.ts_s))
@@ -109,6 +123,11 @@ def zpk_to_ss(zpk) -> StateSpace:
     Discrete systems go through :meth:`Zpk.to_sos` (pairing by proximity, the
     delay explicit); continuous ones pair complex roots into second-order
     blocks and real roots into first-order blocks.
+
+    Parameters
+    ----------
+    zpk : Zpk
+        Continuous or discrete system.
     """
     if zpk.ts_s is not None:
         return sos_to_ss(zpk.to_sos())

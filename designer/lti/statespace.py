@@ -264,6 +264,13 @@ def series(*systems: StateSpace, name: str = "") -> StateSpace:
     """Cascade ``systems[0]`` then ``systems[1]`` ... (signal flows left to right).
 
     The realisation is block lower triangular in the order given.
+
+    Parameters
+    ----------
+    *systems : StateSpace
+        Systems with the same sample time; outputs of one feed the next.
+    name : str
+        Label of the result.
     """
     if not systems:
         raise SpecError("series() needs at least one system")
@@ -285,7 +292,15 @@ def series(*systems: StateSpace, name: str = "") -> StateSpace:
 
 
 def append(*systems: StateSpace, name: str = "") -> StateSpace:
-    """Block-diagonal stacking (inputs and outputs concatenated)."""
+    """Block-diagonal stacking (inputs and outputs concatenated).
+
+    Parameters
+    ----------
+    *systems : StateSpace
+        Systems with the same sample time.
+    name : str
+        Label of the result.
+    """
     if not systems:
         raise SpecError("append() needs at least one system")
     ts = systems[0].ts_s
@@ -313,7 +328,15 @@ def append(*systems: StateSpace, name: str = "") -> StateSpace:
 
 
 def parallel(*systems: StateSpace, name: str = "") -> StateSpace:
-    """Sum of systems with the same inputs and outputs."""
+    """Sum of systems with the same inputs and outputs.
+
+    Parameters
+    ----------
+    *systems : StateSpace
+        Systems with the same inputs, outputs and sample time.
+    name : str
+        Label of the result.
+    """
     stacked = append(*[s.renamed(inputs=None, outputs=None) for s in systems])
     m, p = systems[0].n_inputs, systems[0].n_outputs
     k = len(systems)

@@ -101,7 +101,17 @@ class StageOutput:
 
 
 def deep_merge(into: dict, new: dict, path: str = "") -> dict:
-    """Merge nested dict ``new`` into ``into``; a key set twice is an error."""
+    """Merge nested dict ``new`` into ``into``; a key set twice is an error.
+
+    Parameters
+    ----------
+    into : dict
+        Target (modified in place and returned).
+    new : dict
+        Nested values to add.
+    path : str
+        Dotted prefix (for the error message).
+    """
     for k, v in new.items():
         key = f"{path}.{k}" if path else k
         if k in into:

@@ -42,12 +42,26 @@ class RunResult:
 
 
 def default_out_dir(problem: Problem) -> Path:
-    """``reports/<problem name>/`` relative to the current directory."""
+    """``reports/<problem name>/`` relative to the current directory.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem.
+    """
     return Path("reports") / problem.name
 
 
 def run_stages(problem: Problem, progress: Progress | None = None) -> RunResult:
-    """Run the problem's stages (and their prerequisites) in order, in memory."""
+    """Run the problem's stages (and their prerequisites) in order, in memory.
+
+    Parameters
+    ----------
+    problem : Problem
+        The validated problem.
+    progress : Progress, optional
+        Progress display (default quiet).
+    """
     progress = progress or Progress(quiet=True)
     ctx = RunContext(problem, progress)
     order = resolve_order(problem.stages)
@@ -124,6 +138,13 @@ def write_outputs(result: RunResult, out_dir: str | Path) -> Path:
     The files are written to a temporary directory beside ``out_dir``, which
     then replaces it (the old directory is moved aside and removed only after
     the new one is in place).
+
+    Parameters
+    ----------
+    result : RunResult
+        What the stages produced.
+    out_dir : str or Path
+        Output directory (replaced as a whole).
     """
     out_dir = Path(out_dir)
     files = _collect_files(result)  # everything rendered before touching the disk
@@ -155,7 +176,17 @@ def write_outputs(result: RunResult, out_dir: str | Path) -> Path:
 
 
 def run_problem(problem: Problem, out_dir: str | Path | None = None, progress: Progress | None = None) -> RunResult:
-    """Run every stage of ``problem`` and write the outputs (see module doc)."""
+    """Run every stage of ``problem`` and write the outputs (see module doc).
+
+    Parameters
+    ----------
+    problem : Problem
+        The validated problem.
+    out_dir : str or Path, optional
+        Output directory (default ``reports/<name>/``).
+    progress : Progress, optional
+        Progress display.
+    """
     result = run_stages(problem, progress)
     write_outputs(result, out_dir or default_out_dir(problem))
     return result

@@ -103,7 +103,13 @@ def nss_v1(rigid_body: RigidBody = "double_integrator") -> ModalPlant:
 
 
 def nss_v2(rigid_body: RigidBody = "double_integrator") -> ModalPlant:
-    """NSS benchmark model Ver.2 (``Kp = 3.9370e9``); see :func:`nss_v1`."""
+    """NSS benchmark model Ver.2 (``Kp = 3.9370e9``); see :func:`nss_v1`.
+
+    Parameters
+    ----------
+    rigid_body : {"double_integrator", "mode90"}
+        Rigid-body model, as in :func:`nss_v1`.
+    """
     return _build(_V2_MODES, NSS_V2_KP, rigid_body, f"nss_v2[{rigid_body}]")
 
 
@@ -144,6 +150,11 @@ def nss_v1_cases(rigid_body: RigidBody = "double_integrator") -> list[PlantCase]
     gain sets 1 (nominal) and 2 (modes 6 and 7 sign-flipped); loop gain
     ``{0, +10 %, -10 %}`` scales every residue. Mode 1 and all dampings never
     change. Case ``v1-A1-k+0`` is the nominal plant.
+
+    Parameters
+    ----------
+    rigid_body : {"double_integrator", "mode90"}
+        Rigid-body model of every case.
     """
     cases = []
     for set_name, d_pct in _V1_FREQ_SETS.items():
@@ -175,6 +186,11 @@ def nss_v2_cases(rigid_body: RigidBody = "double_integrator") -> list[PlantCase]
 
     Gain set 2 flips the 3000 Hz and 5000 Hz modes and scales the 4100 Hz mode
     by 1.2; the damping sets scale modes 5..7 by 0.5 or 2.
+
+    Parameters
+    ----------
+    rigid_body : {"double_integrator", "mode90"}
+        Rigid-body model of every case.
     """
     cases = []
     for fname, fd in _V2_FREQ_SETS.items():
@@ -235,14 +251,30 @@ CATALOGUE = {
 
 
 def catalogue_plant(name: str, rigid_body: RigidBody = "double_integrator") -> ModalPlant:
-    """Plant by catalogue name (``nss_v1``, ``nss_v2``, ``servo_writer_fea``)."""
+    """Plant by catalogue name (``nss_v1``, ``nss_v2``, ``servo_writer_fea``).
+
+    Parameters
+    ----------
+    name : str
+        Catalogue name.
+    rigid_body : {"double_integrator", "mode90"}
+        Rigid-body model (NSS plants).
+    """
     if name not in CATALOGUE:
         raise SpecError(f"unknown catalogue plant '{name}'; valid: {sorted(CATALOGUE)}")
     return CATALOGUE[name](rigid_body=rigid_body)
 
 
 def catalogue_cases(name: str, rigid_body: RigidBody = "double_integrator") -> list[PlantCase]:
-    """Perturbed set of a catalogue plant (a single nominal case if it has none)."""
+    """Perturbed set of a catalogue plant (a single nominal case if it has none).
+
+    Parameters
+    ----------
+    name : str
+        Catalogue name.
+    rigid_body : {"double_integrator", "mode90"}
+        Rigid-body model (NSS plants).
+    """
     if name == "nss_v1":
         return nss_v1_cases(rigid_body)
     if name == "nss_v2":

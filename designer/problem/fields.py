@@ -91,14 +91,28 @@ def _check_value(name: str, value, meta) -> None:
 
 
 def check_params(obj) -> None:
-    """Validate every :func:`param` field of a dataclass instance (call in ``__post_init__``)."""
+    """Validate every :func:`param` field of a dataclass instance (call in ``__post_init__``).
+
+    Parameters
+    ----------
+    obj : dataclass instance
+        The spec record.
+    """
     for f in fields(obj):
         if f.metadata:
             _check_value(f.name, getattr(obj, f.name), f.metadata)
 
 
 def suggest_key(key: str, valid: list[str]) -> str:
-    """Hint for an unknown key: a missing unit suffix or the nearest valid key."""
+    """Hint for an unknown key: a missing unit suffix or the nearest valid key.
+
+    Parameters
+    ----------
+    key : str
+        The unknown key.
+    valid : list of str
+        Valid keys of the table.
+    """
     with_unit = [v for v in valid if v.startswith(key + "_")]
     if with_unit:
         return f"missing unit: did you mean '{with_unit[0]}'?"
@@ -212,7 +226,13 @@ def from_table(cls, table: dict, prefix: str = "", file: str | None = None):
 
 
 def to_table(obj) -> dict:
-    """The normalised table of a spec record (defaults filled, nested records expanded)."""
+    """The normalised table of a spec record (defaults filled, nested records expanded).
+
+    Parameters
+    ----------
+    obj : dataclass instance
+        The spec record.
+    """
     out = {}
     for f in fields(obj):
         v = getattr(obj, f.name)

@@ -59,7 +59,17 @@ def load_problem(path: str | Path, overrides: list[str] | None = None) -> Proble
 
 
 def apply_overrides(data: dict, overrides: list[str], file: str | None = None) -> None:
-    """Apply ``"a.b.c=value"`` overrides (values parsed as TOML) in place."""
+    """Apply ``"a.b.c=value"`` overrides (values parsed as TOML) in place.
+
+    Parameters
+    ----------
+    data : dict
+        Parsed TOML (modified in place).
+    overrides : list of str
+        ``table.key=value`` assignments.
+    file : str, optional
+        Source file (for messages).
+    """
     for ov in overrides:
         if "=" not in ov:
             raise SpecError(f"override '{ov}' must look like table.key=value", file=file)
@@ -79,7 +89,15 @@ def apply_overrides(data: dict, overrides: list[str], file: str | None = None) -
 
 
 def problem_from_dict(data: dict, file: str | None = None) -> Problem:
-    """Validate a parsed problem (see :func:`load_problem`)."""
+    """Validate a parsed problem (see :func:`load_problem`).
+
+    Parameters
+    ----------
+    data : dict
+        Parsed TOML.
+    file : str, optional
+        Source file (for messages and relative paths).
+    """
     file = file or None
     for key in data:
         if key not in _TOP_KEYS and key not in SECTIONS:

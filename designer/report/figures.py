@@ -14,7 +14,17 @@ _DPI = 110
 
 
 def figure(nrows: int = 1, ncols: int = 1, width_in: float = 7.5, height_in: float = 3.6, **kw):
-    """A new figure and its axes (Agg backend, no display needed)."""
+    """A new figure and its axes (Agg backend, no display needed).
+
+    Parameters
+    ----------
+    nrows, ncols : int
+        Grid of axes.
+    width_in, height_in : float
+        Size [in].
+    **kw
+        Passed to ``plt.subplots``.
+    """
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -27,7 +37,15 @@ def figure(nrows: int = 1, ncols: int = 1, width_in: float = 7.5, height_in: flo
 
 
 def to_png(fig, dpi: int = _DPI) -> bytes:
-    """Render and close ``fig``; PNG metadata stripped so bytes are reproducible."""
+    """Render and close ``fig``; PNG metadata stripped so bytes are reproducible.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure (closed afterwards).
+    dpi : int
+        Resolution.
+    """
     import matplotlib.pyplot as plt
 
     buf = io.BytesIO()
@@ -38,14 +56,32 @@ def to_png(fig, dpi: int = _DPI) -> bytes:
 
 
 def to_block(fig, name: str, caption: str, dpi: int = _DPI):
-    """A report :class:`~designer.pipeline.outputs.Figure` from a matplotlib figure."""
+    """A report :class:`~designer.pipeline.outputs.Figure` from a matplotlib figure.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    name : str
+        File stem.
+    caption : str
+        Caption (cite the report's figure).
+    dpi : int
+        Resolution.
+    """
     from designer.pipeline.outputs import Figure
 
     return Figure(name=name, png=to_png(fig, dpi), caption=caption)
 
 
 def bode_axes(height_in: float = 4.8):
-    """Figure with magnitude [dB] and phase [deg] axes over frequency [Hz]."""
+    """Figure with magnitude [dB] and phase [deg] axes over frequency [Hz].
+
+    Parameters
+    ----------
+    height_in : float
+        Figure height [in].
+    """
     fig, ax = figure(2, 1, height_in=height_in, sharex=True)
     ax[0, 0].set_ylabel("magnitude [dB]")
     ax[1, 0].set_ylabel("phase [deg]")

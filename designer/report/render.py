@@ -66,7 +66,13 @@ def _env():
 
 
 def render_html(result) -> str:
-    """The self-contained HTML report (figures embedded as data URIs)."""
+    """The self-contained HTML report (figures embedded as data URIs).
+
+    Parameters
+    ----------
+    result : RunResult
+        The run.
+    """
     spec = result.problem.section("report")
     tmpl = _env().get_template("report.html.j2")
     return tmpl.render(
@@ -92,7 +98,13 @@ def _md_table(header, rows) -> list[str]:
 
 
 def render_markdown(result) -> str:
-    """A Markdown version of the report (figures referenced from ``figures/``)."""
+    """A Markdown version of the report (figures referenced from ``figures/``).
+
+    Parameters
+    ----------
+    result : RunResult
+        The run.
+    """
     spec = result.problem.section("report")
     lines = [f"# {spec.title or 'Design report: ' + result.problem.name}", ""]
     lines += [f"designer {__version__}, problem hash `{result.problem.hash()[:16]}`", ""]

@@ -99,5 +99,11 @@ def multirate_plant(plant, ts_s: float, factor: int = 2, fast_filter=None) -> St
 
 
 def passthrough_controller(ts_s: float) -> StateSpace:
-    """Controller ``i = r`` (inputs ``(r, m)``): simulates the plant alone, ``y = P (r + w)``."""
+    """Controller ``i = r`` (inputs ``(r, m)``): simulates the plant alone, ``y = P (r + w)``.
+
+    Parameters
+    ----------
+    ts_s : float
+        Sample time [s].
+    """
     return StateSpace([], [], [], [[1.0, 0.0]], ts_s, ("r", "m"), ("i",), "pass-through")

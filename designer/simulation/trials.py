@@ -279,6 +279,13 @@ def theorem41_check(setup: TrialSetup, j: int = 0) -> Theorem41Check:
     where each operator is the simulated loop with one input (``T_d x`` is the
     plant output due to ``d = x`` plus ``x``). No ``nu`` term appears: the
     identity is checked with the realistic ``nu`` and again with ``10 nu``.
+
+    Parameters
+    ----------
+    setup : TrialSetup
+        Loop, reference, disturbances and filters.
+    j : int
+        First of the two trials.
     """
     sim = setup.sim
     yd = np.asarray(setup.y_d_track, float)

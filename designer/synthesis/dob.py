@@ -34,16 +34,41 @@ from designer.lti.statespace import StateSpace, interconnect
 from designer.lti.zpk import Zpk
 
 __all__ = ["NominalModel", "nominal_double_integrator", "q_filter", "q_times_gni_inv", "DobController",
-           "tau_from_cutoff", "cutoff_from_tau"]
+           "tau_from_cutoff", "cutoff_from_tau", "Q_FAMILIES"]
+
+#: Q families ``Q(s) = N(tau s) / D(tau s)``: coefficients of ``N`` and ``D`` in powers of ``tau s``,
+#: descending. Each has relative degree 2, unit DC gain and ``1 - Q = O(s^2)`` or higher, so the
+#: bilinear transform puts a double zero at ``z = -1`` (needed by :func:`q_times_gni_inv`).
+#: ``binomial3`` is the report's eq. 3.9; ``binomial4`` is the higher-order binomial filter
+#: ``(6 (tau s)^2 + 4 tau s + 1) / (tau s + 1)^4`` (``1 - Q = O(s^3)``: a sharper sensitivity knee);
+#: ``butterworth3`` is ``(2 tau s + 1) / ((tau s)^3 + 2 (tau s)^2 + 2 tau s + 1)`` (third-order
+#: Butterworth denominator, ``|D(j w tau)|^2 = 1 + (w tau)^6``: a sharper magnitude corner).
+Q_FAMILIES: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
+    "binomial3": ((3.0, 1.0), (1.0, 3.0, 3.0, 1.0)),
+    "binomial4": ((6.0, 4.0, 1.0), (1.0, 4.0, 6.0, 4.0, 1.0)),
+    "butterworth3": ((2.0, 1.0), (1.0, 2.0, 2.0, 1.0)),
+}
 
 
 def cutoff_from_tau(tau_s: float) -> float:
-    """Q-filter cutoff ``f_c = 1 / (2 pi tau)`` [Hz] (the definition used throughout)."""
+    """Q-filter cutoff ``f_c = 1 / (2 pi tau)`` [Hz] (the definition used throughout).
+
+    Parameters
+    ----------
+    tau_s : float
+        Time constant [s].
+    """
     return 1.0 / (2 * np.pi * tau_s)
 
 
 def tau_from_cutoff(f_c_hz: float) -> float:
-    """Time constant ``tau = 1 / (2 pi f_c)`` [s]."""
+    """Time constant ``tau = 1 / (2 pi f_c)`` [s].
+
+    Parameters
+    ----------
+    f_c_hz : float
+        Cutoff [Hz].
+    """
     if not f_c_hz > 0:
         raise SpecError(f"Q cutoff must be positive, got {f_c_hz}")
     return 1.0 / (2 * np.pi * f_c_hz)
@@ -91,6 +116,15 @@ def nominal_double_integrator(k0: float, ts_s: float, delay_added: int = 0) -> N
     ``G_ni(z) = K0 Ts^2 (z + 1) / (2 (z - 1)^2)`` written with equal degrees,
     i.e. ``K0 Ts^2 (1 + z^-1) / (2 (1 - z^-1)^2)`` times ``z``; the ZOH's own
     one-step delay goes into ``delay_total``.
+
+    Parameters
+    ----------
+    k0 : float
+        Rigid-body gain ``K0`` [output / (input s^2)].
+    ts_s : float
+        Sample time [s].
+    delay_added : int
+        Steps added by phase matching (``m`` of eq. 3.27).
     """
     if delay_added < 0:
         raise SpecError("delay_added must be >= 0")
@@ -112,13 +146,19 @@ def q_filter(f_c_hz: float, ts_s: float, family: str = "binomial3") -> Zpk:
         ``"binomial3"``: the report's ``(3 tau s + 1) / (tau s + 1)^3``
         (relative degree 2, unit DC gain, ``1 - Q = O(s^2)``), discretised by
         the bilinear transform (eq. 3.10), which puts a double zero at
-        ``z = -1``.
+        ``z = -1``. ``"binomial4"``, ``"butterworth3"``: the sharper
+        families of :data:`Q_FAMILIES` (same relative degree and DC gain,
+        same bilinear discretisation); ``f_c`` is still ``1 / (2 pi tau)``.
     """
     tau = tau_from_cutoff(f_c_hz)
     if family == "binomial3":
         qs = Zpk([-1.0 / (3 * tau)], [-1.0 / tau] * 3, 3 * tau / tau**3, None, "Q(s)")
+    elif family in Q_FAMILIES:
+        num, den = Q_FAMILIES[family]
+        k = num[0] * tau ** (len(num) - 1) / (den[0] * tau ** (len(den) - 1))
+        qs = Zpk(np.roots(num) / tau, np.roots(den) / tau, k, None, "Q(s)")
     else:
-        raise SpecError(f"unknown Q family {family!r}; valid: ['binomial3']")
+        raise SpecError(f"unknown Q family {family!r}; valid: {sorted(Q_FAMILIES)}")
     return bilinear(qs, ts_s).with_name(f"Q[{family}, {f_c_hz:.6g} Hz]")
 
 
@@ -128,6 +168,15 @@ def q_times_gni_inv(q: Zpk, gni: Zpk, tol: float = 1e-6) -> Zpk:
     Every zero of ``G_ni`` on the unit circle (the ``z = -1`` of the ZOH double
     integrator) must be matched by a zero of ``Q``; the pair is removed
     symbolically rather than left as a marginally stable pole.
+
+    Parameters
+    ----------
+    q : Zpk
+        Discrete Q filter.
+    gni : Zpk
+        ``G_ni`` of the nominal model.
+    tol : float
+        How close to the unit circle a zero counts as on it.
 
     Raises
     ------

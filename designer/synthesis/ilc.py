@@ -74,7 +74,15 @@ class IlcSpec:
 
 
 def q_ilc(betas, ts_s: float) -> Noncausal:
-    """Zero-phase FIR ``Q_ILC`` of eq. 4.12 (preview ``1 + 2 len(betas)``)."""
+    """Zero-phase FIR ``Q_ILC`` of eq. 4.12 (preview ``1 + 2 len(betas)``).
+
+    Parameters
+    ----------
+    betas : sequence of float
+        Zero-pair parameters ``b_i`` in (-1, 1).
+    ts_s : float
+        Sample time [s].
+    """
     taps = np.array([0.25, 0.5, 0.25])
     for b in betas:
         if not -1 < b < 1:
@@ -85,7 +93,17 @@ def q_ilc(betas, ts_s: float) -> Noncausal:
 
 
 def q_ilc_response(betas, f_hz, ts_s: float) -> np.ndarray:
-    """Closed form ``Q(w) = cos^2(w/2) prod ((cos w - b)/(1 - b))^2`` on ``f_hz`` [Hz]."""
+    """Closed form ``Q(w) = cos^2(w/2) prod ((cos w - b)/(1 - b))^2`` on ``f_hz`` [Hz].
+
+    Parameters
+    ----------
+    betas : sequence of float
+        Zero-pair parameters.
+    f_hz : array_like
+        Frequencies [Hz].
+    ts_s : float
+        Sample time [s].
+    """
     w = 2 * np.pi * np.asarray(f_hz, float) * ts_s
     q = np.cos(w / 2) ** 2
     for b in betas:
@@ -94,7 +112,15 @@ def q_ilc_response(betas, f_hz, ts_s: float) -> np.ndarray:
 
 
 def q_bandwidth_hz(betas, ts_s: float) -> float:
-    """Lowest frequency where ``Q_ILC`` falls to ``1/sqrt(2)`` (-3 dB) [Hz]."""
+    """Lowest frequency where ``Q_ILC`` falls to ``1/sqrt(2)`` (-3 dB) [Hz].
+
+    Parameters
+    ----------
+    betas : sequence of float
+        Zero-pair parameters.
+    ts_s : float
+        Sample time [s].
+    """
     f = np.linspace(0, 0.5 / ts_s, 20001)
     q = q_ilc_response(betas, f, ts_s)
     i = int(np.argmax(q < 1 / np.sqrt(2)))
@@ -110,6 +136,15 @@ def zero_phase_lowpass(f_c_hz: float, ts_s: float, n_taps: int | None = None) ->
 
     Used as the low-pass ``Q`` of the repetitive-disturbance estimator (eq. 5.17,
     report: cutoff 1000 Hz).
+
+    Parameters
+    ----------
+    f_c_hz : float
+        Cutoff [Hz].
+    ts_s : float
+        Sample time [s].
+    n_taps : int, optional
+        Odd length (default about 4 periods of the cutoff).
     """
     import scipy.signal as sig
 
@@ -294,6 +329,25 @@ def optimize_q_betas(l_fn, cases: dict, ts_s: float, margin: float, growth_toler
     :func:`convergence_certificate`'s conditions; the widest certified one is
     returned (candidates narrower than the best so far are not checked).
 
+    Parameters
+    ----------
+    l_fn : callable
+        Learning-filter response ``f_hz -> L``.
+    cases : dict
+        ``{case_id: (f_hz, T_u response)}``.
+    ts_s : float
+        Sample time [s].
+    margin : float
+        Required normalised margin.
+    growth_tolerance : float
+        ``eps`` of the certificate.
+    max_pairs : int
+        Most zero pairs tried.
+    n_grid : int
+        Grid size per pair of the two-pair search.
+    certified_set : str
+        Label of the set (recorded in the result).
+
     Raises
     ------
     InfeasibleDesignError
@@ -334,6 +388,15 @@ def lifted_convergence_norm(q: Noncausal, l: Noncausal, tu_impulse: np.ndarray, 
     ``T_u`` is lower-triangular Toeplitz from its impulse response; ``Q`` and
     ``L`` are applied column by column exactly as the update applies them to
     a finite record (zero padding), so the matrix is the true finite-trial map.
+
+    Parameters
+    ----------
+    q, l : Noncausal
+        ``Q_ILC`` and the learning filter, applied as in the update.
+    tu_impulse : array_like
+        Impulse response of ``T_u``.
+    n : int
+        Trial length [samples].
     """
     import scipy.linalg as sla
 

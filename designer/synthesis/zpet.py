@@ -126,7 +126,15 @@ class ZpetDesign:
 
 
 def efilter(beta: float, ts_s: float) -> Noncausal:
-    """E-filter ``(beta + z^-1)(beta + z) / (1 + beta)^2`` (eq. 3.32), preview 1 sample."""
+    """E-filter ``(beta + z^-1)(beta + z) / (1 + beta)^2`` (eq. 3.32), preview 1 sample.
+
+    Parameters
+    ----------
+    beta : float
+        ``beta_e`` in (-1, 1).
+    ts_s : float
+        Sample time [s].
+    """
     if not -1 < beta < 1:
         raise SpecError(f"beta_e must be in (-1, 1), got {beta}")
     taps = np.array([beta, 1 + beta * beta, beta]) / (1 + beta) ** 2
@@ -199,6 +207,15 @@ def closed_loop_zpk(ss: StateSpace, input: str = "r", output: str = "y", cancel_
     The zeros are the finite generalised eigenvalues of the Rosenbrock pencil
     ``[[A, B], [C, D]] - z [[I, 0], [0, 0]]``; the gain is fitted at one
     frequency. Exactly cancelling pole/zero pairs are removed.
+
+    Parameters
+    ----------
+    ss : StateSpace
+        Discrete system.
+    input, output : str
+        The SISO map.
+    cancel_tol : float
+        Pole/zero pairs closer than this are removed.
     """
     import scipy.linalg as sla
 
@@ -223,6 +240,13 @@ def nominal_closed_loop(gn: Zpk, pd: Zpk) -> Zpk:
     The zeros are those of ``G_n G_PD`` (unity feedback moves only poles); the
     poles are the eigenvalues of the cascade realisation of the loop, which
     are more accurate than polynomial roots for poles clustered near ``z = 1``.
+
+    Parameters
+    ----------
+    gn : Zpk
+        Nominal model ``G_n`` (delay included).
+    pd : Zpk
+        Feedback controller (notches included for the baseline).
     """
     loop = (gn * pd).cancel(0.0)
     g = loop.to_ss().renamed(inputs=("e",), outputs=("y",))

@@ -41,7 +41,15 @@ RHO_MAX = 0.6
 
 
 def smart_shape(rho: float, tau) -> np.ndarray:
-    """Normalised acceleration ``g_rho(tau)`` of eq. 3.1 with ``a_f = 0``."""
+    """Normalised acceleration ``g_rho(tau)`` of eq. 3.1 with ``a_f = 0``.
+
+    Parameters
+    ----------
+    rho : float
+        Shape parameter ``y_f / (v_f t_f)``.
+    tau : array_like
+        Normalised time ``t / t_f`` in [0, 1].
+    """
     tau = np.asarray(tau, dtype=float)
     return ((120 * rho - 60) * tau + (84 - 180 * rho)) * tau * tau + (60 * rho - 24) * tau
 

@@ -200,6 +200,12 @@ def run(ctx) -> StageOutput:
     blocks.append(to_block(fig, "ilc_noisy", "Noisy ILC: error spectra of the first and last trial (report Fig. "
                                              "4.11) and linf norms per trial with the NSS profile and with nu "
                                              "enlarged (Fig. 4.12, 4.13)."))
+    alt = _alternatives(setup, spec, ts, cases, nominal_id, learning, sp.zpet_shaped.zpet, betas, cert,
+                        min(spec.trials, 8))
+    blocks.append(Table(("learning filter L", "Q_ILC certified on", "Q bandwidth [Hz]", "cases certified",
+                         "max-error reduction after 4 trials", f"after {min(spec.trials, 8)} trials"),
+                        tuple(alt), "Deterministic ILC with other choices of L and Q (same loop and reference): "
+                                    "the first row is the one used"))
     rows = tuple((c, "unstable loop" if cases[c] is None else round(cert.rho_max[c], 6),
                   "-" if cases[c] is None else round(cert.case_margin[c], 4),
                   "PASS" if cert.case_passed(c) else "FAIL") for c in cert.case_margin)
@@ -257,3 +263,38 @@ def run(ctx) -> StageOutput:
         headline=[f"ILC: convergence {cert.cases_passed}/{cert.cases_total} cases (nominal margin "
                   f"{cert.case_margin[nominal_id]:.3f}); deterministic linf "
                   f"{det.linf_tp[0]:.3g} -> {det.linf_tp[-1]:.2e} TP in {spec.trials} trials"])
+
+
+def _alternatives(setup, spec, ts, cases, nominal_id, l_full, l_nominal, betas, cert, n_trials):
+    """Rows of the learning-filter comparison table (deterministic ILC, measured)."""
+    from dataclasses import replace
+
+    from designer.errors import InfeasibleDesignError
+    from designer.simulation.trials import run_ilc
+    from designer.synthesis.ilc import convergence_certificate, optimize_q_betas, q_bandwidth_hz, q_ilc, q_ilc_response
+
+    def measure(learning, bts):
+        s2 = replace(setup, learning=learning, q=q_ilc(bts, ts), _cache={})
+        h = run_ilc(s2, n_trials, "plain", rro_scale=0.0, nonrepeatable=False)
+        c = convergence_certificate(lambda f: q_ilc_response(bts, f, ts), learning.freqresp, cases,
+                                    spec.convergence_margin, spec.growth_tolerance)
+        red = lambda k: 1 - h.linf_tp[min(k, n_trials - 1)] / h.linf_tp[0]  # noqa: E731
+        return c, red(4), red(n_trials - 1)
+
+    rows = []
+    first = spec.learning_model == "full"
+    used_label = "ZPET of the full loop" if first else "ZPET of eq. 3.28"
+    c0, r4, rn = measure(setup.learning, betas)
+    rows.append((used_label, "as chosen", round(q_bandwidth_hz(betas, ts)) if betas else "-",
+                 f"{c0.cases_passed}/{c0.cases_total}", f"{r4:.0%}", f"{rn:.0%}"))
+    for label, learning in (("ZPET of the full loop", l_full), ("ZPET of eq. 3.28 (report)", l_nominal)):
+        try:
+            qd = optimize_q_betas(learning.freqresp, {nominal_id: cases[nominal_id]}, ts, spec.convergence_margin,
+                                  spec.growth_tolerance, spec.max_zero_pairs, certified_set="nominal")
+        except InfeasibleDesignError:
+            rows.append((label, "nominal plant", "none certifies", "-", "-", "-"))
+            continue
+        c, r4, rn = measure(learning, qd.betas)
+        rows.append((label, "nominal plant", round(qd.bandwidth_hz), f"{c.cases_passed}/{c.cases_total}",
+                     f"{r4:.0%}", f"{rn:.0%}"))
+    return rows
