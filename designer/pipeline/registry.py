@@ -22,17 +22,30 @@ STAGES: dict[str, str] = {
     "spiral": "designer.pipeline.stages.spiral",
     "ilc": "designer.pipeline.stages.ilc",
     "robust_ilc": "designer.pipeline.stages.robust_ilc",
+    "campaign": "designer.pipeline.stages.campaign",
     "export": "designer.pipeline.stages.export",  # keep last: it exports the filters of every earlier stage
 }
 
 
 def load_stage(name: str):
-    """Import the module of stage ``name``."""
+    """Import the module of stage ``name``.
+
+    Parameters
+    ----------
+    name : str
+        Stage name (a key of :data:`STAGES`).
+    """
     return importlib.import_module(STAGES[name])
 
 
 def resolve_order(requested: tuple[str, ...] | list[str]) -> list[str]:
-    """Requested stages plus their prerequisites, in canonical order."""
+    """Requested stages plus their prerequisites, in canonical order.
+
+    Parameters
+    ----------
+    requested : sequence of str
+        Stages asked for.
+    """
     needed: set[str] = set()
 
     def add(n: str):

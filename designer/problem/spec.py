@@ -59,6 +59,7 @@ SECTIONS: dict[str, str] = {
     "noilc": "designer.synthesis.noilc.spec:NoilcSpec",
     "robust_ilc": "designer.pipeline.stages.robust_ilc:RobustIlcSpec",
     "export": "designer.export.spec:ExportSpec",
+    "campaign": "designer.campaign.spec:CampaignSpec",
 }
 
 #: Problem kinds and the stages they run by default (in order).
@@ -66,7 +67,7 @@ KINDS: dict[str, tuple[str, ...]] = {
     "spiral_study": ("plant", "dob", "trajectory", "disturbances", "spiral", "ilc", "robust_ilc", "export"),
     "plant_study": ("plant", "dob", "export"),
     "ilc_compare": ("plant", "dob", "trajectory", "disturbances", "export"),
-    "campaign": ("plant", "dob", "export"),
+    "campaign": ("plant", "dob", "trajectory", "disturbances", "campaign", "export"),
 }
 
 #: Keys whose frequencies may lie above Nyquist (physical plant modes).
@@ -74,14 +75,26 @@ _NYQUIST_EXEMPT_SECTIONS = {"plant", "sampling"}
 
 
 def section_class(name: str):
-    """The spec class registered for table ``name``."""
+    """The spec class registered for table ``name``.
+
+    Parameters
+    ----------
+    name : str
+        Table name (a key of :data:`SECTIONS`).
+    """
     target = SECTIONS[name]
     mod, cls = target.split(":")
     return getattr(importlib.import_module(mod), cls)
 
 
 def canonical_json(obj) -> str:
-    """Deterministic JSON (sorted keys, round-trip floats, no whitespace variance)."""
+    """Deterministic JSON (sorted keys, round-trip floats, no whitespace variance).
+
+    Parameters
+    ----------
+    obj : object
+        JSON-serialisable data.
+    """
     return json.dumps(obj, sort_keys=True, indent=2, ensure_ascii=True, allow_nan=False) + "\n"
 
 

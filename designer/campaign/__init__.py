@@ -1,0 +1,20 @@
+"""Robustness campaigns: Monte-Carlo over plant cases, disturbance seeds and design variants.
+
+``designer.campaign.spec``
+    The ``[campaign]`` table.
+``designer.campaign.cases``, ``designer.campaign.variants``, ``designer.campaign.runs``
+    Plant cases (perturbed sets, parametric spreads), design variants
+    (picklable design records and their evaluators), run descriptors and the
+    payload every run shares.
+``designer.campaign.design``
+    Design once from a pipeline context and list the runs.
+``designer.campaign.evaluate``
+    Worker side: one run -> a flat dict of metrics.
+``designer.campaign.execute``, ``designer.campaign.store``
+    Serial or Dask execution streaming into a resumable Parquet store.
+``designer.campaign.report``
+    Report blocks and summary (aggregation itself is
+    :mod:`designer.analysis.campaign`).
+
+Nothing here imports Dask or pyarrow at import time.
+"""

@@ -1,0 +1,136 @@
+"""The ``[campaign]`` table: what a robustness campaign runs and the limits it certifies.
+
+A campaign is the product (or a random sample) of
+
+* **plant cases**: a perturbed set (``cases``: the ``[plant]`` table's set, the
+  NSS Ver.1 30 or Ver.2 54 cases, the nominal plant) plus parametric spreads
+  of mode frequency, damping and loop gain (``[campaign.spread]``);
+* **disturbance seeds**: ``seeds`` realisations of the ``[disturbances]``
+  profile, generator seed ``problem seed + k`` for ``k = 0 .. seeds - 1``;
+* **design variants**: ``variants`` (the designed shaped and standard DOB
+  loops, the NSS benchmark's example loop), each DOB loop also with the Q
+  cutoff redesigned for every small-gain margin in ``q_margins``, and for the
+  spiral scenario each DOB loop with every learning law in ``learning``.
+
+Each run simulates one variant on one case with one seed in the chosen
+``scenario`` and returns a flat set of metrics (see
+:data:`designer.analysis.campaign.METRICS`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from designer.errors import SpecError
+from designer.problem.fields import check_params, param
+
+__all__ = ["SpreadSpec", "LimitSpec", "CampaignSpec", "LOOP_VARIANTS", "DEFAULT_HEADLINE"]
+
+#: Loop variants a campaign can name (``"shaped"``/``"standard"`` need the ``dob`` stage).
+LOOP_VARIANTS = ("shaped", "standard", "example")
+
+#: Metrics shown in the figures and the worst-case table, per scenario, unless ``headline_metrics`` says.
+DEFAULT_HEADLINE = {
+    "nss_score": ("nrpe_3sigma_pct_tp", "rpe_pp_pct_tp"),
+    "spiral": ("writing_max_error_tp", "writing_std_error_tp"),
+}
+
+
+@dataclass(frozen=True)
+class SpreadSpec:
+    """Parametric plant spreads around the nominal plant (the ``[campaign.spread]`` table).
+
+    Frequency and damping factors apply to every mode except the lowest
+    (the rigid body or the 90 Hz mode, which the NSS perturbations never
+    change either); the gain factor scales every residue (loop gain).
+    """
+
+    sampling: Literal["none", "grid", "random"] = param(
+        "none", doc="no spread, a grid of levels per parameter, or random draws")
+    samples: int = param(10, doc="random: number of plants drawn", min=1)
+    levels: int = param(3, doc="grid: levels per parameter, evenly from -spread to +spread", min=2)
+    freq_pct: float = param(0.0, doc="frequency spread: factors in [1 - x, 1 + x]", unit="%", min=0, lt=100)
+    damping_pct: float = param(0.0, doc="damping spread: factors in [1 - x, 1 + x]", unit="%", min=0, lt=100)
+    gain_pct: float = param(0.0, doc="loop-gain spread: factor in [1 - x, 1 + x]", unit="%", min=0, lt=100)
+    per_mode: bool = param(True, doc="random: each mode draws its own frequency and damping factor")
+
+    def __post_init__(self):
+        check_params(self)
+        if self.sampling != "none" and not (self.freq_pct or self.damping_pct or self.gain_pct):
+            raise SpecError("a spread needs freq_pct, damping_pct or gain_pct > 0", key="sampling")
+
+
+@dataclass(frozen=True)
+class LimitSpec:
+    """A pass/fail limit on one statistic of one metric (``[[campaign.limits]]``)."""
+
+    metric: str = param(doc="metric column, e.g. nrpe_3sigma_pct_tp or writing_max_error_tp")
+    statistic: Literal["mean", "std", "min", "max", "p50", "p90", "p95", "p99", "worst"] = param(
+        "worst", doc="statistic over the runs of a variant")
+    max: float | None = param(None, doc="upper limit (inclusive), in the metric's unit")
+    min: float | None = param(None, doc="lower limit (inclusive), in the metric's unit")
+    variants: tuple[str, ...] = param((), doc="variants the limit applies to (empty: all)")
+
+    def __post_init__(self):
+        check_params(self)
+        if self.max is None and self.min is None:
+            raise SpecError("a limit needs max or min", key="max")
+
+
+@dataclass(frozen=True)
+class CampaignSpec:
+    """Robustness campaign settings (the ``[campaign]`` table); see the module doc."""
+
+    scenario: Literal["spiral", "nss_score"] = param(
+        "spiral", doc="single-spiral writing (writing-region and ILC metrics) or the NSS track-following score")
+    variants: tuple[str, ...] = param(("shaped", "standard"), doc=f"loop variants, from {list(LOOP_VARIANTS)}")
+    q_margins: tuple[float, ...] = param(
+        (), doc="also run each DOB variant with its Q cutoff redesigned for these small-gain margins", min=0, lt=1)
+    learning: tuple[str, ...] = param((), doc="spiral: learning laws applied to each DOB variant (zpet_ilc)")
+    ilc_trials: int = param(3, doc="spiral: trials J of each learning run (norms reported after J trials)", min=2)
+    ilc_method: Literal["plain", "averaging", "error_estimation", "disturbance_estimation"] = param(
+        "plain", doc="update law of zpet_ilc (designer.simulation.trials)")
+    cases: Literal["plant", "nss_v1", "nss_v2", "nominal", "none"] = param(
+        "plant", doc="plant cases: the [plant] table's perturbed set, an NSS set, the nominal plant, or none")
+    rigid_body: Literal["", "double_integrator", "mode90"] = param(
+        "", doc="rigid body of the simulated NSS cases (empty: the [plant] table's)")
+    case_ids: tuple[str, ...] = param((), doc="keep only these case ids (empty: all)")
+    spread: SpreadSpec = param(default_factory=SpreadSpec, doc="parametric spreads ([campaign.spread])")
+    seeds: int = param(1, doc="disturbance seeds per case (generator seed = problem seed + k)", min=1)
+    sampling: Literal["grid", "random"] = param(
+        "grid", doc="every (case, seed) pair, or a random sample of them; every variant runs on each")
+    samples: int = param(10, doc="random: (case, seed) pairs drawn without replacement", min=1)
+    revolutions: int = param(1000, doc="nss_score: revolutions scored (the benchmark: 1000)", min=1)
+    drop_s: float = param(0.01, doc="nss_score: start dropped before scoring (the benchmark: 10 ms)", unit="s",
+                          min=0)
+    require_stable: bool = param(True, doc="certify that every run of every variant is stable")
+    limits: tuple[LimitSpec, ...] = param((), doc="pass/fail limits ([[campaign.limits]])")
+    headline_metrics: tuple[str, ...] = param((), doc="metrics of the figures and worst-case tables "
+                                                      "(empty: per scenario)")
+    results_dir: str = param("", doc="where results stream (relative to the problem file; empty: "
+                                     "<output directory>.campaign/)")
+    resume: bool = param(True, doc="skip runs already in the results directory")
+
+    def __post_init__(self):
+        check_params(self)
+        for i, v in enumerate(self.variants):
+            if v not in LOOP_VARIANTS:
+                from designer.problem.fields import suggest_key
+
+                raise SpecError(f"unknown variant '{v}'; {suggest_key(v, list(LOOP_VARIANTS))}",
+                                key=f"variants[{i}]")
+        if not self.variants:
+            raise SpecError("a campaign needs at least one variant", key="variants")
+        if len(set(self.variants)) != len(self.variants):
+            raise SpecError(f"variants listed twice: {list(self.variants)}", key="variants")
+        from designer.campaign.variants import LEARNING_LAWS
+
+        for i, law in enumerate(self.learning):
+            if law not in LEARNING_LAWS:
+                raise SpecError(f"unknown learning law '{law}'; valid: {sorted(LEARNING_LAWS)}",
+                                key=f"learning[{i}]")
+        if self.learning and self.scenario != "spiral":
+            raise SpecError("learning laws run in the spiral scenario only", key="learning")
+        if self.cases == "none" and self.spread.sampling == "none":
+            raise SpecError("no plant cases: cases = \"none\" needs a [campaign.spread]", key="cases")

@@ -1,0 +1,131 @@
+"""Streaming, resumable store of campaign results: a directory of Parquet files.
+
+Layout (``root`` is ``<output directory>.campaign/`` or ``campaign.results_dir``)::
+
+    root/<key>/manifest.json            what campaign this is (problem name, hash, planned runs)
+    root/<key>/part-<ns>-<pid>-<n>.parquet   one file per flushed batch of rows
+
+``key`` is the first 16 hex digits of the campaign key (a hash of the
+normalised problem without its execution-only keys), so a changed campaign
+never mixes with the results of another one, and several campaigns can share
+a root. Each batch is written to a hidden temporary file and renamed into
+place (atomic on POSIX), so a campaign killed at any moment leaves only
+complete files: on restart :meth:`ResultStore.done_ids` reads the run ids of
+every part and those runs are skipped. Rows are deduplicated by ``run_id``
+on reading (the first written wins), so even two processes racing on one
+store cannot make a run count twice.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+from designer.errors import DesignerError
+
+__all__ = ["ResultStore"]
+
+_TMP_AGE_S = 600.0
+
+
+class ResultStore:
+    """Parquet result store of one campaign (module doc).
+
+    Parameters
+    ----------
+    root : str or Path
+        Directory holding the stores of one or more campaigns.
+    key : str
+        Campaign key (hex digest); the store is ``root / key[:16]``.
+    manifest : dict, optional
+        Written to ``manifest.json`` when the store is created.
+    """
+
+    def __init__(self, root, key: str, manifest: dict | None = None):
+        self.root = Path(root)
+        self.key = str(key)
+        self.path = self.root / self.key[:16]
+        self.path.mkdir(parents=True, exist_ok=True)
+        self._seq = 0
+        man = self.path / "manifest.json"
+        if not man.exists():
+            data = {"key": self.key, **(manifest or {})}
+            tmp = self.path / f".manifest.{os.getpid()}.tmp"
+            tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+            os.replace(tmp, man)
+        now = time.time()
+        for stale in self.path.glob(".part-*.tmp"):  # left by a killed writer
+            try:
+                if now - stale.stat().st_mtime > _TMP_AGE_S:
+                    stale.unlink()
+            except OSError:
+                pass
+
+    def parts(self) -> list[Path]:
+        """Complete part files, in name order."""
+        return sorted(self.path.glob("part-*.parquet"))
+
+    def done_ids(self) -> set[str]:
+        """Run ids already stored."""
+        import pyarrow.parquet as pq
+
+        out: set[str] = set()
+        for p in self.parts():
+            out.update(pq.read_table(p, columns=["run_id"]).column("run_id").to_pylist())
+        return out
+
+    def append(self, rows: list[dict]) -> Path | None:
+        """Write ``rows`` as one new part file (atomically); nothing for no rows."""
+        if not rows:
+            return None
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        self._seq += 1
+        name = f"part-{time.time_ns():020d}-{os.getpid()}-{self._seq:05d}.parquet"
+        tmp = self.path / f".{name}.tmp"
+        keys: dict[str, None] = {}
+        for r in rows:  # union of the columns (from_pylist alone would take the first row's)
+            keys.update(dict.fromkeys(r))
+        table = pa.Table.from_pylist([{k: r.get(k) for k in keys} for r in rows])
+        try:
+            pq.write_table(table, tmp)
+            os.replace(tmp, self.path / name)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return self.path / name
+
+    def read_rows(self) -> tuple[list[dict], int]:
+        """All stored rows (deduplicated by ``run_id``, first written wins) and the number of duplicates."""
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        parts = self.parts()
+        if not parts:
+            return [], 0
+        try:
+            table = pa.concat_tables([pq.read_table(p) for p in parts], promote_options="default")
+        except (pa.ArrowInvalid, pa.ArrowTypeError) as exc:
+            raise DesignerError(f"campaign results in {self.path} have incompatible columns ({exc}); "
+                                f"remove the directory to start afresh") from None
+        rows, seen, dup = [], set(), 0
+        for r in table.to_pylist():
+            if r["run_id"] in seen:
+                dup += 1
+                continue
+            seen.add(r["run_id"])
+            rows.append(r)
+        return rows, dup
+
+    def clear(self) -> None:
+        """Remove every stored result of this campaign (the manifest stays)."""
+        for p in list(self.path.glob("part-*.parquet")) + list(self.path.glob(".part-*.tmp")):
+            p.unlink(missing_ok=True)
+
+    def remove(self) -> None:
+        """Remove the whole store directory."""
+        shutil.rmtree(self.path, ignore_errors=True)
