@@ -2,11 +2,13 @@
 
 One full trial of the spiral study (N = 26 400 samples) through the whole loop
 (full-order NSS plant with its dead time, DOB, PD; the shaped DOB of the
-main problem when its design stage is available, else a fixed stand-in loop).
+main problem by default, or a fixed stand-in loop with ``--problem ''``).
 Prints median wall times over repeats, per-sample cost, the cost per
 non-zero touched, and ratios, all in one run.
 
     python benchmarks/simulator.py [--repeats 20] [--problem problems/nss_spiral.toml]
+
+Designing the loop takes about 15 s before the timing starts.
 """
 
 from __future__ import annotations
@@ -57,7 +59,8 @@ def _median_time(fn, repeats: int) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=20)
-    ap.add_argument("--problem", default=None, help="use the designed loop of this problem file")
+    ap.add_argument("--problem", default="problems/nss_spiral.toml",
+                    help="use the designed loop of this problem file ('' for a fixed stand-in loop)")
     args = ap.parse_args()
 
     import control

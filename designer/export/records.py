@@ -21,7 +21,13 @@ __all__ = ["FixedSos", "FixedFir", "Float32Sos", "Float32Fir", "QuantizedFilter"
 
 
 def check_word_length(word_length_bits: int) -> int:
-    """``word_length_bits`` as an int, or a SpecError unless it is 16 or 32."""
+    """``word_length_bits`` as an int, or a SpecError unless it is 16 or 32.
+
+    Parameters
+    ----------
+    word_length_bits : int
+        Word length of the fixed-point coefficients [bits].
+    """
     if word_length_bits not in (16, 32):
         raise SpecError(f"word_length_bits must be 16 or 32, got {word_length_bits!r}")
     return int(word_length_bits)

@@ -183,8 +183,8 @@ class LoopSimulator:
         return int(self._ap[2].size + 2 * self._bp.size + self._cp[0].size + self._ac[2].size
                    + 2 * self._bc_r.size + self._cc.size + 2 * self._dc_r.size)
 
-    def run(self, r_track, w_a=None, d_track=None, n_track=None) -> LoopResponse:
-        """Simulate one trial from zero initial state.
+    def run(self, r_track, w_a=None, d_track=None, n_track=None, x0=None) -> LoopResponse:
+        """Simulate one trial.
 
         Parameters
         ----------
@@ -196,6 +196,9 @@ class LoopSimulator:
             Output disturbance ``eta + nu`` [track].
         n_track : array_like, optional
             Sensor noise [track].
+        x0 : tuple of numpy.ndarray, optional
+            Initial ``(plant state, controller state)``, e.g. from :meth:`settle`;
+            default zero.
         """
         r = np.ascontiguousarray(r_track, dtype=float)
         if r.ndim != 1:
@@ -210,8 +213,7 @@ class LoopSimulator:
                 if x.shape != r.shape:
                     raise SpecError(f"{name} has shape {x.shape}, expected {r.shape}")
                 sig.append(x)
-        xp = np.zeros(self.plant.n_states)
-        xc = np.zeros(self.controller.n_states)
+        xp, xc = self._initial(x0)
         y = np.empty(n_s)
         m = np.empty(n_s)
         i = np.empty(n_s)
@@ -220,4 +222,38 @@ class LoopSimulator:
                   self._dc_r, self._dc_m, r, sig[0], sig[1], sig[2],
                   float(self.i_max_a or 0.0), xp, xc, y, m, i, o)
         mon = {name: o[1 + k] for k, name in enumerate(self.monitor)}
+        self._last_state = (xp, xc)
         return LoopResponse(y, m, i, mon, self.ts_s)
+
+    def _initial(self, x0):
+        if x0 is None:
+            return np.zeros(self.plant.n_states), np.zeros(self.controller.n_states)
+        xp, xc = (np.array(x, dtype=float) for x in x0)
+        if xp.shape != (self.plant.n_states,) or xc.shape != (self.controller.n_states,):
+            raise SpecError(f"x0 must be (plant state of {self.plant.n_states}, controller state of "
+                            f"{self.controller.n_states}), got {xp.shape}, {xc.shape}")
+        return xp, xc
+
+    def settle(self, d_track, r_track=None) -> tuple[np.ndarray, np.ndarray]:
+        """Loop state after running with ``d_track`` (and ``r_track``, default 0) from rest.
+
+        Used to start trials in steady track following of a repeatable
+        disturbance (the head follows the disk's runout before the spiral
+        begins) instead of switching the runout on at ``t = 0``.
+
+        Parameters
+        ----------
+        d_track : array_like
+            Output disturbance of the pre-roll [track].
+        r_track : array_like, optional
+            Loop reference of the pre-roll [track] (default zeros).
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            ``(plant state, controller state)`` at the end of the pre-roll.
+        """
+        d = np.asarray(d_track, float)
+        self.run(np.zeros_like(d) if r_track is None else r_track, d_track=d)
+        xp, xc = self._last_state
+        return xp.copy(), xc.copy()

@@ -90,6 +90,12 @@ class TrialSetup:
         The plant model alone (pass-through controller ``i = r``): ``P i``.
     writing_mask : numpy.ndarray of bool, optional
         Samples of the writing region (extra norms).
+    preroll_samples : int
+        Every trial starts in the loop's steady state after this many
+        samples of track following the repeatable ``nu`` at rest (``nu`` is
+        periodic in the trial, so the pre-roll is the end of the trial's
+        ``nu``): the same initial condition in every trial (report 4.2.1),
+        without a runout switched on at ``t = 0``. 0: start from rest.
     """
 
     sim: object
@@ -101,7 +107,19 @@ class TrialSetup:
     model_sim: object
     plant_sim: object
     writing_mask: np.ndarray | None = None
+    preroll_samples: int = 0
     _cache: dict = field(default_factory=dict, repr=False)
+
+    def initial_state(self, rro_scale: float = 1.0):
+        """Trial initial state for a given ``nu`` scale (``None``: from rest)."""
+        if self.preroll_samples <= 0 or rro_scale == 0:
+            return None
+        key = ("x0", float(rro_scale))
+        if key not in self._cache:
+            nu = self.trial_disturbance(0).nu_track
+            p = min(self.preroll_samples, nu.size)
+            self._cache[key] = self.sim.settle(rro_scale * nu[nu.size - p:])
+        return self._cache[key]
 
     def tu(self, x: np.ndarray) -> np.ndarray:
         """Model ``T_u x`` (loop input to position)."""
@@ -204,7 +222,7 @@ def run_ilc(setup: TrialSetup, n_trials: int, method: Literal["none", "plain", "
         else:
             w = eta = nn = np.zeros(n)
         d = eta + rro_scale * dist.nu_track
-        res = setup.sim.run(u, w, d, nn)
+        res = setup.sim.run(u, w, d, nn, x0=setup.initial_state(rro_scale))
         e_true = yd - res.y_track - d
         e_meas = yd - res.m_track
         l2.append(float(np.sqrt(np.sum(e_true**2))))
@@ -300,11 +318,12 @@ def theorem41_check(setup: TrialSetup, j: int = 0) -> Theorem41Check:
     def two_trials(nu_scale: float):
         da = a.eta_track + nu_scale * a.nu_track
         db = b.eta_track + nu_scale * b.nu_track
-        ra = sim.run(setup.u1_track, a.w_a, da, a.n_track)
+        x0 = setup.initial_state(nu_scale)
+        ra = sim.run(setup.u1_track, a.w_a, da, a.n_track, x0=x0)
         ea_true = yd - ra.y_track - da
         ea_meas = yd - ra.m_track
         u2 = setup.u1_track + setup.learn(ea_meas)
-        rb = sim.run(u2, b.w_a, db, b.n_track)
+        rb = sim.run(u2, b.w_a, db, b.n_track, x0=x0)
         return ea_true, yd - rb.y_track - db
 
     e0, e1 = two_trials(1.0)

@@ -114,6 +114,11 @@ def q_ilc_response(betas, f_hz, ts_s: float) -> np.ndarray:
 def q_bandwidth_hz(betas, ts_s: float) -> float:
     """Lowest frequency where ``Q_ILC`` falls to ``1/sqrt(2)`` (-3 dB) [Hz].
 
+    ``cos^2(w/2)`` and every factor ``((cos w - b)/(1 - b))^2`` decrease from
+    ``w = 0`` to their first zero (``pi`` and ``arccos b``), so ``Q`` is
+    monotone on ``[0, w_0]`` with ``w_0`` the lowest of those zeros and
+    ``Q(w_0) = 0``: the -3 dB point is found by bisection on that interval.
+
     Parameters
     ----------
     betas : sequence of float
@@ -121,14 +126,26 @@ def q_bandwidth_hz(betas, ts_s: float) -> float:
     ts_s : float
         Sample time [s].
     """
-    f = np.linspace(0, 0.5 / ts_s, 20001)
-    q = q_ilc_response(betas, f, ts_s)
-    i = int(np.argmax(q < 1 / np.sqrt(2)))
-    if i == 0:
-        return float(f[-1])
-    # linear interpolation between the bracketing samples
-    f0, f1, q0, q1 = f[i - 1], f[i], q[i - 1], q[i]
-    return float(f0 + (q0 - 1 / np.sqrt(2)) * (f1 - f0) / (q0 - q1))
+    import math
+
+    target = 1 / math.sqrt(2)
+    bs = [float(b) for b in betas]
+
+    def q(w: float) -> float:  # scalar closed form (the bisection calls it ~50 times)
+        c = math.cos(w)
+        v = math.cos(w / 2) ** 2
+        for b in bs:
+            v *= ((c - b) / (1 - b)) ** 2
+        return v
+
+    lo, hi = 0.0, min([math.pi] + [math.acos(b) for b in bs])
+    for _ in range(52):
+        mid = 0.5 * (lo + hi)
+        if q(mid) >= target:
+            lo = mid
+        else:
+            hi = mid
+    return float(0.5 * (lo + hi) / (2 * math.pi * ts_s))
 
 
 def zero_phase_lowpass(f_c_hz: float, ts_s: float, n_taps: int | None = None) -> Noncausal:

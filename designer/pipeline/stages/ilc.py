@@ -125,7 +125,7 @@ def run(ctx) -> StageOutput:
     model_sim = LoopSimulator(pss, ctrl.ss())
     plant_sim = LoopSimulator(pss, passthrough_controller(ts))
     setup = TrialSetup(sp.sim_shaped, tr.pos_track, sp.u1_shaped, gen, learning, q, model_sim, plant_sim,
-                       tr.writing_mask)
+                       tr.writing_mask, sp.preroll_samples)
     th = theorem41_check(setup)
 
     # ---- studies

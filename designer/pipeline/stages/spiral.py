@@ -22,6 +22,8 @@ class SpiralSpec:
 
     n_seeds: int = param(5, doc="disturbance realisations averaged in the noisy study", min=1)
     i_max_a: float | None = param(None, doc="actuator current limit (saturation); none: linear", unit="A", gt=0)
+    preroll_s: float = param(0.2, doc="trials start in steady track following of nu after this pre-roll at rest "
+                                      "(0: from rest, nu switched on at t = 0)", unit="s", min=0)
 
     def __post_init__(self):
         check_params(self)
@@ -36,6 +38,7 @@ class SpiralData:
     sim_shaped: object
     sim_standard: object
     u1_shaped: np.ndarray
+    preroll_samples: int = 0
 
     def export_filters(self) -> dict:
         """Feedforward filters for the C header."""
@@ -97,10 +100,13 @@ def run(ctx) -> StageOutput:
     noisy = {k: {"max": [], "std": []} for k in ctrls}
     keep = {}
     task = ctx.progress.task(spec.n_seeds * 2, "noisy spirals")
+    n_pre = int(round(spec.preroll_s / tr.ts_s))
+    nu0 = gen.trial(0).nu_track
+    x0 = {k: (sims[k].settle(nu0[nu0.size - n_pre:]) if n_pre else None) for k in ctrls}
     for s in range(spec.n_seeds):
         dist = gen.trial(s)
         for k in ctrls:
-            res = sims[k].run(u1[k], dist.w_a, dist.d_track, dist.n_track)
+            res = sims[k].run(u1[k], dist.w_a, dist.d_track, dist.n_track, x0=x0[k])
             e = yd - res.y_track - dist.d_track
             noisy[k]["max"].append(float(np.max(np.abs(e[wm]))))
             noisy[k]["std"].append(float(np.std(e[wm])))
@@ -204,7 +210,8 @@ def run(ctx) -> StageOutput:
     ]
     return StageOutput(summary=summary, coefficients=coeffs, section=ReportSection(TITLE, tuple(blocks)),
                        certificates=certs, published=published,
-                       data=SpiralData(zp["shaped"], zp["standard"], sims["shaped"], sims["standard"], u1["shaped"]),
+                       data=SpiralData(zp["shaped"], zp["standard"], sims["shaped"], sims["standard"], u1["shaped"],
+                                       n_pre),
                        headline=[f"spiral: deterministic writing error {det_w:.1e} TP; noisy max |e| "
                                  f"{mean['standard']['max']:.3f} -> {mean['shaped']['max']:.3f} TP (standard -> shaped)"])
 

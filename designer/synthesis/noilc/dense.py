@@ -52,7 +52,15 @@ class LiftedQp:
 
 
 def lifted_qp(problem: NoilcProblem, max_bytes: float = 2e9) -> LiftedQp:
-    """Dense lifted matrices (raises :class:`~designer.errors.SpecError` beyond ``max_bytes`` per matrix)."""
+    """Dense lifted matrices (raises :class:`~designer.errors.SpecError` beyond ``max_bytes`` per matrix).
+
+    Parameters
+    ----------
+    problem : NoilcProblem
+        The per-trial problem.
+    max_bytes : float
+        Largest size of one dense matrix [bytes].
+    """
     import scipy.linalg as sla
 
     m = problem.model
@@ -82,6 +90,17 @@ def dense_direct_update(problem: NoilcProblem, e_j, u_j, z_j=None, lifted: Lifte
 
     The constraints of ``problem``, if any, are ignored (their violation is
     reported in ``kkt``). Returns a :class:`~.result.NoilcUpdate`.
+
+    Parameters
+    ----------
+    problem : NoilcProblem
+        The per-trial problem.
+    e_j, u_j : array_like
+        Error [track] and input of the last trial.
+    z_j : array_like, optional
+        Constraint outputs of the last trial (for the KKT report).
+    lifted : LiftedQp, optional
+        Precomputed lifted matrices.
     """
     import scipy.linalg as sla
 
