@@ -212,4 +212,8 @@ def test_any_stable_biquad_quantises_within_half_an_lsb_with_minimal_shift(r, th
     if s > 0:  # one shift less would not hold the stored values
         q = np.rint(stored * _scale(w, s - 1))
         assert q.max() > 2 ** (w - 1) - 1 or q.min() < -(2 ** (w - 1))
-    assert section_pole_radius(*fx.equivalent.sections[0, 4:]) < 1 or r > 0.99
+    # Rounding a1, a2 by half an LSB moves a double pole by up to about sqrt(lsb): stability is kept when
+    # the pole is farther than that from the unit circle. (Hypothesis found r = 0.96875 with k = 32 in Q15:
+    # the numerator's post-shift leaves a 2^-9 LSB and a2 rounds onto z = 1. The export's re-verification
+    # flags such a section as unstable; see tests/test_export_verify.py.)
+    assert section_pole_radius(*fx.equivalent.sections[0, 4:]) < 1 or (1 - r) <= 2 * np.sqrt(lsb)
