@@ -116,6 +116,19 @@ def _run(args) -> int:
     return 0
 
 
+def _single_threaded_blas() -> None:
+    """One BLAS thread unless the user chose otherwise.
+
+    The designs multiply many tiny matrices; on a busy 2-core machine a
+    multi-threaded OpenBLAS made a frequency response up to 200x slower.
+    Must run before numpy is imported.
+    """
+    import os
+
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``designer`` console script.
 
@@ -129,6 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     int
         The exit code.
     """
+    _single_threaded_blas()
     args = _parser().parse_args(argv)
     try:
         if args.command == "keys":

@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import os
 
-import numpy as np
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # before numpy: tiny matrices, 2 shared cores (see designer.cli)
+
+import numpy as np  # noqa: E402
 import pytest
 
 FULL = os.environ.get("DESIGNER_FULL") == "1"

@@ -161,3 +161,40 @@ def test_nominal_zero_condition():
     q_no = Zpk([0.5], [0.1, 0.2], 1.0, TS)
     chk2 = nominal_zero_check(nom, q_no)
     assert not chk2.passed and chk2.outside == 1
+
+
+def test_pruned_nlp_equals_the_nlp_with_every_constraint(designs, monkeypatch):
+    """The NLP gets only the constraints that can bind near the scan's answer; with all of them
+    (``_NEAR = 0``, the formulation before) IPOPT lands on the same cutoff to ~1e-15 relative."""
+    import designer.synthesis.q_cutoff as qc
+
+    r, (fd, dd), _ = designs["robust"]
+    assert r.n_constraints < 0.05 * np.sum(dd > (1 - r.margin) / np.sqrt(27 / 16))
+    monkeypatch.setattr(qc, "_NEAR", 0.0)
+    full = max_q_cutoff(fd, dd, TS, DobSpec(), "all constraints")
+    assert full.n_constraints > 20 * r.n_constraints
+    assert r.f_c_hz == pytest.approx(full.f_c_hz, rel=1e-13)
+    assert r.f_c_hz == pytest.approx(r.exact_f_c_hz, rel=1e-12)
+
+
+def test_feasible_island_beyond_the_scan_is_found():
+    """|Q| > 1 below the cutoff makes the feasible set [0, A] u [B, C]: a coarse scan stops below A, the
+    NLP restarts inside the island and reaches the closed-form C."""
+    from designer.synthesis.q_cutoff import _q_mag2_w, _solve_g, _warped
+
+    spec = DobSpec(margin=0.0, scan_points=10)
+    b2 = np.array([1.3])  # one soft point: infeasible cutoffs (g_lo, g_hi) around |Q|^2 = 27/16
+    u1, u2 = _solve_g(b2, 1e-18, 1 / 3, True)[0], _solve_g(b2, 1 / 3, 1e16, False)[0]
+    g_hi = 4300.0  # between the scan points 4108 and 6985 Hz
+    f_s = np.arctan(np.pi * g_hi * np.sqrt(u1) * TS) / (np.pi * TS)
+    g_lo = _warped(f_s, TS) / (2 * np.pi * np.sqrt(u2))
+    c_h = 1.05 * g_hi  # a hard point (|Delta| > 1) limits the island to [g_hi, c_h]
+    f_h = 9000.0
+    d_h = 1.0 / np.sqrt(_q_mag2_w(c_h, _warped(f_h, TS)))
+    f = np.array([f_s, f_h])
+    d = np.array([1 / np.sqrt(b2[0]), d_h])
+    r = max_q_cutoff(f, d, TS, spec, "island")
+    assert r.scan_f_c_hz < g_lo < g_hi < r.f_c_hz
+    assert r.f_c_hz == pytest.approx(c_h, rel=1e-9) and r.exact_f_c_hz == pytest.approx(c_h, rel=1e-12)
+    assert r.design_peak <= 1 + 1e-9
+    assert not r.agrees  # by its definition: the answer is beyond the scan's next point

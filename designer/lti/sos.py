@@ -93,7 +93,9 @@ class Sos:
             rows.append((max(abs(p) for p in pg), np.concatenate([b, a])))
         if not rows:
             return Sos(np.array([[zpk.gain, 0, 0, 1, 0, 0]]), zpk.ts_s, 0, zpk.name)
-        rows.sort(key=lambda t: t[0])  # poles nearest the unit circle last (as scipy)
+        # Poles nearest the unit circle last (as scipy); ties (e.g. all poles at z = 0) are broken by the
+        # coefficients so the order, and the exported integers, do not depend on the order roots arrived in.
+        rows.sort(key=lambda t: (round(t[0], 12), *np.round(t[1], 12)))
         sec = np.array([r for _, r in rows])
         sec[0, :3] *= zpk.gain
         return Sos(sec, zpk.ts_s, 0, zpk.name)

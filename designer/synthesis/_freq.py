@@ -14,7 +14,7 @@ import numpy as np
 
 from designer.errors import SpecError
 
-__all__ = ["resonance_grid", "pole_frequencies", "ss_freqresp", "SchurResponse"]
+__all__ = ["resonance_grid", "pole_frequencies", "ss_freqresp", "SchurResponse", "CachedResponse"]
 
 
 def pole_frequencies(poles_z, ts_s: float, r_min: float = 0.5) -> list[tuple[float, float]]:
@@ -85,13 +85,53 @@ def resonance_grid(f_min_hz: float, f_max_hz: float, n_log: int, poles_z=(), ts_
     return np.unique(np.concatenate(parts))
 
 
+_KERNEL = None
+
+
+def _kernel():
+    """Compile (once per process; cached on disk) the per-frequency back substitution."""
+    global _KERNEL
+    if _KERNEL is not None:
+        return _KERNEL
+    from numba import njit
+
+    @njit(cache=True, fastmath=False, nogil=True)
+    def back_substitution(t, bt, ct, d, x, out):
+        n = t.shape[0]
+        w = np.empty(n, np.complex128)
+        for k in range(x.shape[0]):
+            xk = x[k]
+            for i in range(n - 1, -1, -1):
+                acc = bt[i]
+                for j in range(i + 1, n):
+                    acc += t[i, j] * w[j]
+                w[i] = acc / (xk - t[i, i])
+            y = d
+            for i in range(n):
+                y += ct[i] * w[i]
+            out[k] = y
+
+    _KERNEL = back_substitution
+    return _KERNEL
+
+
 class SchurResponse:
     """Frequency response of a SISO state space through its complex Schur form ``A = Z T Z^H``.
 
     Built once per system (the factorisation), then evaluated on any grid by a
-    triangular back substitution vectorised over frequency (``O(n^2)`` per
-    point); equal to :meth:`~designer.lti.statespace.StateSpace.siso_freqresp`
-    (a dense solve per frequency) to rounding.
+    triangular back substitution per frequency (``O(n^2)`` per point, in a
+    numba kernel); equal to
+    :meth:`~designer.lti.statespace.StateSpace.siso_freqresp` (a dense solve
+    per frequency) to rounding.
+
+    Each frequency is computed by the same scalar operations in the same
+    order whatever grid it belongs to, so the value at ``f`` is bitwise the
+    same on any grid, alone or in a vector, and with any number of BLAS
+    threads: responses on a sub-grid can be taken from a super-grid
+    (:class:`CachedResponse`) without changing a digit. (A BLAS product over
+    the whole grid, as before, is not: its tail elements and its thread
+    split change the last bit, and small products on a loaded machine spent
+    most of their time in BLAS thread hand-over.)
 
     Parameters
     ----------
@@ -107,8 +147,9 @@ class SchurResponse:
         self.d = complex(ss.d[0, 0])
         if self.n:
             self.t, z = sla.schur(ss.a.astype(complex), output="complex")
-            self.bt = z.conj().T @ ss.b[:, 0].astype(complex)
-            self.ct = ss.c[0, :].astype(complex) @ z
+            self.t = np.ascontiguousarray(self.t)
+            self.bt = np.ascontiguousarray(z.conj().T @ ss.b[:, 0].astype(complex))
+            self.ct = np.ascontiguousarray(ss.c[0, :].astype(complex) @ z)
 
     def __call__(self, f_hz) -> np.ndarray:
         """Complex response on ``f_hz`` [Hz] (at most Nyquist for a discrete system)."""
@@ -118,12 +159,68 @@ class SchurResponse:
         if self.n == 0:
             return np.full(f.shape, self.d, complex)
         x = 2j * np.pi * f if self.ts_s is None else np.exp(2j * np.pi * f * self.ts_s)
-        n, t = self.n, self.t
-        w = np.empty((n, f.size), complex)
-        for i in range(n - 1, -1, -1):
-            acc = self.bt[i] + (t[i, i + 1:] @ w[i + 1:] if i < n - 1 else 0.0)
-            w[i] = acc / (x - t[i, i])
-        return self.ct @ w + self.d
+        out = np.empty(f.shape, complex)
+        _kernel()(self.t, self.bt, self.ct, self.d, np.ascontiguousarray(x), out)
+        return out
+
+
+class CachedResponse:
+    """A :class:`SchurResponse` that remembers every grid point it has evaluated.
+
+    Design and verification evaluate the same plant on nested grids (the
+    standard DOB's grid is a subset of the shaped DOB's, which adds the poles
+    of ``G_s``; the nominal case is evaluated by several designs). Since a
+    :class:`SchurResponse` value does not depend on the grid it is computed
+    in, answering from the stored points gives bitwise the same numbers as a
+    new evaluation; only the missing points are computed. Queries of at most
+    ``small`` points (single-frequency look-ups in loops) are answered from
+    the store when present and otherwise computed without being stored.
+
+    This object is a cache, hence mutable; it is meant to live for one
+    design (e.g. :func:`~designer.synthesis.dob_design.design_dob`).
+
+    Parameters
+    ----------
+    ss : StateSpace
+        SISO system.
+    small : int
+        Queries up to this size are not stored.
+    """
+
+    def __init__(self, ss, small: int = 16):
+        self._resp = SchurResponse(ss)
+        self.ts_s = ss.ts_s
+        self._small = int(small)
+        self._f = np.empty(0)
+        self._h = np.empty(0, complex)
+        self.evaluated = 0  # points computed (statistics)
+
+    def __call__(self, f_hz) -> np.ndarray:
+        """Complex response on ``f_hz`` [Hz] (any order; repeated points allowed)."""
+        from designer.lti._common import check_f_hz
+
+        f = check_f_hz(f_hz, self.ts_s)
+        out = np.empty(f.shape, complex)
+        if self._f.size:
+            idx = np.minimum(np.searchsorted(self._f, f), self._f.size - 1)
+            hit = self._f[idx] == f
+        else:
+            idx = np.zeros(f.shape, int)
+            hit = np.zeros(f.shape, bool)
+        out[hit] = self._h[idx[hit]]
+        if np.all(hit):
+            return out
+        miss = ~hit
+        fm, inv = np.unique(f[miss], return_inverse=True)
+        hm = self._resp(fm)
+        self.evaluated += fm.size
+        out[miss] = hm[inv]
+        if f.size > self._small:
+            fa = np.concatenate([self._f, fm])
+            order = np.argsort(fa, kind="stable")
+            self._f = fa[order]
+            self._h = np.concatenate([self._h, hm])[order]
+        return out
 
 
 def ss_freqresp(ss, f_hz) -> np.ndarray:

@@ -13,7 +13,9 @@ this call and reports the result.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Mapping
 
 import numpy as np
 
@@ -40,7 +42,8 @@ class DobDesign:
         Phase matching of the standard DOB (``G_s = 1``).
     q_standard, q_shaped, q_robust, q_standard_robust : QCutoffResult
         Largest cutoffs: standard DOB (eq. 3.11, 3.15), shaped DOB (eq. 3.19,
-        3.20), shaped DOB robust over the plant set, standard DOB robust.
+        3.20), shaped DOB robust over the plant set, standard DOB robust
+        (the robust ones ``None`` for FRD-only designs).
     zero_check : ZeroCheck
         Eq. 3.14's zero condition for the deployed shaped DOB.
     deploy : str
@@ -51,6 +54,19 @@ class DobDesign:
         PD redesigned for the baseline (``loop.baseline_pd = "redesign"``).
     loop_shaped, loop_standard : LoopCheck
         Closed-loop poles and margins per plant case.
+    cases : tuple of (str, DiscretePlant)
+        The plant set the design was verified on (nominal first).
+    small_gain_data : Mapping[str, tuple]
+        Per robust design label (``"shaped, robust"``, ``"standard, robust"``)
+        the verification data of every plant, ``((f_hz, |Delta|), ...)``
+        (read-only arrays; what the report's Fig. 3.8/3.12 analogue draws);
+        FRD-only designs: ``"shaped, data"`` and ``"standard, data"`` on the
+        measured grid.
+    basis : str
+        ``"model"`` (discrete plant model and its perturbed set) or ``"frd"``
+        (measured data only, :func:`~designer.synthesis.dob_frd.design_dob_frd`:
+        no robust cutoffs, ``q_robust = q_standard_robust = None``, stability by
+        the Nyquist count on the data).
     """
 
     shaped: object
@@ -68,6 +84,12 @@ class DobDesign:
     pd_standard: object | None
     loop_shaped: object
     loop_standard: object
+    cases: tuple = field(default=(), repr=False)
+    small_gain_data: Mapping[str, tuple] = field(default_factory=dict, repr=False, compare=False)
+    basis: str = "model"
+
+    def __post_init__(self):
+        object.__setattr__(self, "small_gain_data", MappingProxyType(dict(self.small_gain_data)))
 
     @property
     def shaped_q_cutoff_hz(self) -> float:
@@ -97,15 +119,35 @@ class DobDesign:
         return out
 
 
-def _q_result(plants, nominal, ts, spec, gs, label):
-    from designer.synthesis.q_cutoff import delta_pairs, max_q_cutoff
+def _q_result(plants, nominal, ts, spec, gs, label, responses=None):
+    """Q cutoff of one design and the per-plant verification data ``((f_hz, |Delta|), ...)``."""
+    from designer.synthesis.q_cutoff import delta_grids, max_q_cutoff
 
-    fd, dd = delta_pairs(plants, nominal, ts, spec, gs)
-    fv, dv = delta_pairs(plants, nominal, ts, spec, gs, factor=spec.verify_factor)
-    return max_q_cutoff(fd, dd, ts, spec, label, (fv, dv), len(plants))
+    design = delta_grids(plants, nominal, ts, spec, gs, responses=responses)
+    verify = delta_grids(plants, nominal, ts, spec, gs, factor=spec.verify_factor, responses=responses)
+    fd, dd = (np.concatenate(x) for x in zip(*design))
+    fv, dv = (np.concatenate(x) for x in zip(*verify))
+    for f, d in verify:
+        f.setflags(write=False)
+        d.setflags(write=False)
+    return max_q_cutoff(fd, dd, ts, spec, label, (fv, dv), len(plants)), tuple(verify)
 
 
-def _design_loop_pd(plant, cases, q, nominal, gs, notch, loop_spec, dob_spec, label):
+def _responses(plant, cases):
+    """One :class:`~designer.synthesis._freq.CachedResponse` per case; the nominal model shares its case's."""
+    from designer.synthesis._freq import CachedResponse
+
+    out, keyed = [], {}
+    for _, c in cases:
+        key = tuple(np.asarray(getattr(c.ss, k)).tobytes() for k in "abcd") + (c.ss.ts_s,)
+        if key not in keyed:
+            keyed[key] = CachedResponse(c.ss)
+        out.append(keyed[key])
+    key = tuple(np.asarray(getattr(plant.discrete.ss, k)).tobytes() for k in "abcd") + (plant.discrete.ss.ts_s,)
+    return keyed.get(key) or CachedResponse(plant.discrete.ss), out
+
+
+def _design_loop_pd(plant, cases, q, nominal, gs, notch, loop_spec, dob_spec, label, responses=None):
     from designer.simulation.loop import closed_loop
     from designer.synthesis._freq import SchurResponse, resonance_grid
     from designer.synthesis.dob import DobController
@@ -118,21 +160,20 @@ def _design_loop_pd(plant, cases, q, nominal, gs, notch, loop_spec, dob_spec, la
         poles = np.concatenate([poles, gs_z.poles])
     f = resonance_grid(1.0, 0.5 / ts * (1 - 1e-5), loop_spec.grid_points, poles, ts, dob_spec.resonance_points)
     plants = [plant.discrete] + ([c for _, c in cases[1:]] if loop_spec.margins_over == "all_cases" else [])
+    resps = (responses if responses is not None else [SchurResponse(p.ss) for p in plants])[:len(plants)]
 
-    def outer(p):
-        resp = SchurResponse(p.ss)
+    def outer(resp):
         return lambda ff: outer_plant(ff, resp(ff), q, nominal, gs_z, notch)
 
-    def inner(p):
-        resp = SchurResponse(p.ss)
+    def inner(resp):
         return lambda ff: dob_sensitivity(ff, resp(ff), q, nominal, gs_z)
 
     def is_stable(pd):
         ctrl = DobController(pd, q, nominal, shaping=gs, notch=notch, label=label)
         return closed_loop(plant.discrete.ss, ctrl.ss()).max_pole_radius() < 1.0
 
-    return design_pd(f, [outer(p) for p in plants], loop_spec, ts, is_stable, label,
-                     inner_sensitivities=[inner(p) for p in plants])
+    return design_pd(f, [outer(r) for r in resps], loop_spec, ts, is_stable, label,
+                     inner_sensitivities=[inner(r) for r in resps])
 
 
 def design_dob(plant, shaping_spec=None, dob_spec=None, loop_spec=None) -> DobDesign:
@@ -142,7 +183,8 @@ def design_dob(plant, shaping_spec=None, dob_spec=None, loop_spec=None) -> DobDe
     ----------
     plant : PlantModel
         Plant with a discrete model and its perturbed set (``plant.cases``,
-        nominal first).
+        nominal first), or FRD data alone (then
+        :func:`~designer.synthesis.dob_frd.design_dob_frd`).
     shaping_spec : ShapingSpec, optional
         ``[shaping]`` table (defaults: the report's settings).
     dob_spec : DobSpec, optional
@@ -165,8 +207,12 @@ def design_dob(plant, shaping_spec=None, dob_spec=None, loop_spec=None) -> DobDe
     dob_spec = dob_spec or DobSpec()
     loop_spec = loop_spec or LoopSpec()
     if not plant.has_model:
-        raise SpecError("the DOB design needs a plant model (catalogue, modes or tf), not FRD data alone",
-                        key="plant")
+        if plant.frd is None:
+            raise SpecError("the DOB design needs a plant model (catalogue, modes or tf) or FRD data (frd_csv)",
+                            key="plant")
+        from designer.synthesis.dob_frd import design_dob_frd
+
+        return design_dob_frd(plant, shaping_spec, dob_spec, loop_spec)
     ts, k0 = plant.ts_s, plant.nominal_gain
     shaping = design_shaping(plant, shaping_spec)
     gs_sos = shaping.sos
@@ -178,24 +224,30 @@ def design_dob(plant, shaping_spec=None, dob_spec=None, loop_spec=None) -> DobDe
     nom_std = nominal_double_integrator(k0, ts, delay_std.delay_added)
     cases = plant.case_models() or [(plant.name, plant.discrete)]
     case_plants = [c for _, c in cases]
-    q_std = _q_result([plant.discrete], nom_std, ts, dob_spec, None, "standard")
-    q_sh = _q_result([plant.discrete], nom_sh, ts, dob_spec, shaping.gs, "shaped")
-    q_rob = _q_result(case_plants, nom_sh, ts, dob_spec, shaping.gs, "shaped, robust")
-    q_std_rob = _q_result(case_plants, nom_std, ts, dob_spec, None, "standard, robust")
+    # One response cache per plant for the whole design: the standard DOB's grids are subsets of the shaped
+    # DOB's, the nominal plant is evaluated by several designs, and a value never depends on its grid.
+    resp_nom, resp_cases = _responses(plant, cases)
+    q_std, _ = _q_result([plant.discrete], nom_std, ts, dob_spec, None, "standard", [resp_nom])
+    q_sh, _ = _q_result([plant.discrete], nom_sh, ts, dob_spec, shaping.gs, "shaped", [resp_nom])
+    q_rob, sg_rob = _q_result(case_plants, nom_sh, ts, dob_spec, shaping.gs, "shaped, robust", resp_cases)
+    q_std_rob, sg_std_rob = _q_result(case_plants, nom_std, ts, dob_spec, None, "standard, robust", resp_cases)
     fc_sh = q_rob.f_c_hz if dob_spec.deploy == "robust" else q_sh.f_c_hz
     fc_std = q_std_rob.f_c_hz if dob_spec.deploy == "robust" else q_std.f_c_hz
     q_s = q_filter(fc_sh, ts, dob_spec.q_family)
     q_b = q_filter(fc_std, ts, dob_spec.q_family)
     zero_check = nominal_zero_check(nom_sh, q_s)
-    pd = _design_loop_pd(plant, cases, q_s, nom_sh, gs_sos, None, loop_spec, dob_spec, "shaped")
+    loop_resps = [resp_nom] + resp_cases[1:]
+    pd = _design_loop_pd(plant, cases, q_s, nom_sh, gs_sos, None, loop_spec, dob_spec, "shaped", loop_resps)
     shaped = DobController(pd.pd, q_s, nom_sh, shaping=gs_sos, label="shaped")
     pd_std = None
     pd_b = pd.pd
     if loop_spec.baseline_pd == "redesign":
-        pd_std = _design_loop_pd(plant, cases, q_b, nom_std, None, gs_sos, loop_spec, dob_spec, "standard")
+        pd_std = _design_loop_pd(plant, cases, q_b, nom_std, None, gs_sos, loop_spec, dob_spec, "standard",
+                                 loop_resps)
         pd_b = pd_std.pd
     standard = standard_controller(pd_b, q_b, nom_std, gs_sos)
-    loop_sh = check_loop(shaped, cases, "shaped", loop_spec, dob_spec)
-    loop_std = check_loop(standard, cases, "standard", loop_spec, dob_spec)
+    loop_sh = check_loop(shaped, cases, "shaped", loop_spec, dob_spec, resp_cases)
+    loop_std = check_loop(standard, cases, "standard", loop_spec, dob_spec, resp_cases)
     return DobDesign(shaped, standard, shaping, delay, delay_std, q_std, q_sh, q_rob, q_std_rob, zero_check,
-                     dob_spec.deploy, pd, pd_std, loop_sh, loop_std)
+                     dob_spec.deploy, pd, pd_std, loop_sh, loop_std, tuple(cases),
+                     {q_rob.label: sg_rob, q_std_rob.label: sg_std_rob})

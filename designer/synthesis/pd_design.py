@@ -129,6 +129,19 @@ def dob_sensitivity(f_hz, gp, q: Zpk, nominal, shaping=None) -> np.ndarray:
     output (output disturbance ``d`` to the position ``y + d``) factors as
     ``1 / (1 + P B) = S S_DOB`` with ``S = 1/(1 + G_PD P)`` of the PD loop: the
     two peaks multiply, so the PD design limits the product as well.
+
+    Parameters
+    ----------
+    f_hz : array_like
+        Frequencies [Hz].
+    gp : array_like of complex
+        Plant response ``G_p(e^{jw})`` on ``f_hz``.
+    q : Zpk
+        Q filter.
+    nominal : NominalModel
+        ``G_n = z^-m G_ni``.
+    shaping : Zpk or Sos, optional
+        ``G_s`` before the plant.
     """
     from designer.synthesis.dob import q_times_gni_inv
 
@@ -177,7 +190,17 @@ class Margins:
 
 
 def loop_margins(f_hz, loop, inner_sensitivity=None) -> Margins:
-    """Margins of the loop gain ``loop`` sampled on the increasing grid ``f_hz`` (module doc)."""
+    """Margins of the loop gain ``loop`` sampled on the increasing grid ``f_hz`` (module doc).
+
+    Parameters
+    ----------
+    f_hz : array_like
+        Increasing frequencies [Hz].
+    loop : array_like of complex
+        Loop gain ``L`` on ``f_hz``.
+    inner_sensitivity : array_like of complex, optional
+        ``S_DOB`` on ``f_hz`` (:func:`dob_sensitivity`): the output sensitivity ``S S_DOB`` is then reported.
+    """
     f = np.asarray(f_hz, float)
     L = np.asarray(loop, complex)
     mag = np.abs(L)
@@ -241,7 +264,8 @@ class PdDesign:
     margins : Margins
         Nominal loop margins.
     n_evaluated : int
-        Margin evaluations of the search.
+        Margin evaluations requested by the search (per plant; a repeated
+        request is answered from memory and still counted).
     n_feasible : int
         Feasible grid candidates.
     rejected_unstable : int
@@ -264,7 +288,7 @@ class PdDesign:
 
 
 def design_pd(f_hz, outers, spec: LoopSpec, ts_s: float, is_stable: Callable[[Zpk], bool],
-              label: str = "loop", inner_sensitivities=None) -> PdDesign:
+              label: str = "loop", inner_sensitivities=None, stability_test: str = "closed-loop poles") -> PdDesign:
     """Maximise the crossover of ``G_PD P`` under the margin limits (module doc).
 
     Parameters
@@ -284,6 +308,9 @@ def design_pd(f_hz, outers, spec: LoopSpec, ts_s: float, is_stable: Callable[[Zp
         Name (messages).
     inner_sensitivities : sequence of callable, optional
         ``S_DOB(f)`` per plant (:func:`dob_sensitivity`), for the output-sensitivity limit.
+    stability_test : str
+        What ``is_stable`` checks, for the method description (default the
+        closed-loop poles; the FRD design uses the Nyquist count on the data).
 
     Raises
     ------
@@ -297,16 +324,26 @@ def design_pd(f_hz, outers, spec: LoopSpec, ts_s: float, is_stable: Callable[[Zp
     p_grid = [o(f) for o in outers]
     s_grid = [s(f) for s in inner_sensitivities] if inner_sensitivities else [None] * len(p_grid)
     n_eval = 0
+    # The search asks for the same crossover (every zero ratio of the grid) and the same candidate (grid pass,
+    # then the stability pass) repeatedly: answer repeats from memory (the same arithmetic, so the same numbers).
+    p_at: dict[float, complex] = {}
+    seen: dict[tuple[float, float], tuple] = {}
 
     def margins_at(fx, r):
         nonlocal n_eval
+        n_eval += len(p_grid)  # counted per request, as the search defines it
+        key = (float(fx), float(r))
+        if key in seen:
+            return seen[key]
         zx = np.exp(-2j * np.pi * fx * ts_s)
         dx = (1 - zx) / ts_s * (1 - beta) / (1 - beta * zx)
         cx = 1 + dx / (2 * np.pi * r * fx)
-        kp = 1.0 / abs(cx * outers[0](np.array([fx]))[0])
+        if key[0] not in p_at:
+            p_at[key[0]] = outers[0](np.array([fx]))[0]
+        kp = 1.0 / abs(cx * p_at[key[0]])
         c = kp * (1 + dgrid / (2 * np.pi * r * fx))
         out = [loop_margins(f, c * p, si) for p, si in zip(p_grid, s_grid)]
-        n_eval += len(out)
+        seen[key] = (kp, out)
         return kp, out
 
     def feasible(fx, r):
@@ -364,7 +401,7 @@ def design_pd(f_hz, outers, spec: LoopSpec, ts_s: float, is_stable: Callable[[Zp
     return PdDesign(pd, float(kp), float(kp / (2 * np.pi * r * fx)), spec.derivative_filter_hz, float(fx), float(r),
                     ms[0], n_eval, int(feas.sum()), rejected,
                     f"exhaustive {rs.size} x {fxs.size} grid over (zero ratio, crossover), candidates in decreasing "
-                    f"crossover checked by closed-loop poles, then bisection on the crossover at 9 zero ratios")
+                    f"crossover checked by {stability_test}, then bisection on the crossover at 9 zero ratios")
 
 
 @dataclass(frozen=True)
@@ -385,6 +422,10 @@ class CaseLoop:
         ``max |Q Delta|`` of this case on its grid (DOB condition, eq. 3.14/3.20).
     small_gain_f_hz : float
         Where [Hz].
+    nyquist : NyquistCount or None
+        FRD-only loops: the data-based count of unstable closed-loop poles
+        (:func:`~designer.synthesis.nyquist.nyquist_count`); ``stable`` is then
+        its verdict and ``max_pole_radius`` is NaN (no model, no poles).
     """
 
     case_id: str
@@ -393,11 +434,21 @@ class CaseLoop:
     margins: Margins
     small_gain_peak: float
     small_gain_f_hz: float
+    nyquist: object | None = None
+
+    @property
+    def data_based(self) -> bool:
+        """True if stability comes from the Nyquist count on data, not from poles."""
+        return self.nyquist is not None
 
     def why(self) -> str:
         """One line on a failure (empty when stable)."""
         if self.stable:
             return ""
+        if self.nyquist is not None:
+            return (f"{self.case_id}: Nyquist count on the measured data {self.nyquist.note()}; small-gain peak "
+                    f"|Q Delta| = {self.small_gain_peak:.3g} at {self.small_gain_f_hz:.0f} Hz; loop phase margin "
+                    f"{self.margins.phase_margin_deg:.1f} deg, gain margin {self.margins.gain_margin_db:.1f} dB")
         sg = (f"the DOB's small-gain condition fails there (|Q Delta| = {self.small_gain_peak:.3g} at "
               f"{self.small_gain_f_hz:.0f} Hz)" if self.small_gain_peak >= 1 else
               f"|Q Delta| stays below 1 (peak {self.small_gain_peak:.3g}), so the outer PD loop is the cause")
@@ -436,7 +487,7 @@ class LoopCheck:
         return tuple(c for c in self.cases if not c.stable)
 
 
-def check_loop(controller, plants, label: str, loop_spec: LoopSpec, dob_spec) -> LoopCheck:
+def check_loop(controller, plants, label: str, loop_spec: LoopSpec, dob_spec, responses=None) -> LoopCheck:
     """Poles of ``closed_loop(plant, controller)`` and the margins, for every plant.
 
     Parameters
@@ -451,9 +502,13 @@ def check_loop(controller, plants, label: str, loop_spec: LoopSpec, dob_spec) ->
         Grid size of the margins.
     dob_spec : DobSpec
         Grid sizes of the small-gain check.
+    responses : sequence of callable, optional
+        ``responses[i](f_hz)``: response of ``plants[i]`` (e.g. a
+        :class:`~designer.synthesis._freq.CachedResponse` shared with the
+        design); default a fresh :class:`~designer.synthesis._freq.SchurResponse`.
     """
     from designer.simulation.loop import closed_loop
-    from designer.synthesis._freq import resonance_grid, ss_freqresp
+    from designer.synthesis._freq import SchurResponse, resonance_grid
 
     ts = controller.ts_s
     nyq = 0.5 / ts
@@ -461,14 +516,14 @@ def check_loop(controller, plants, label: str, loop_spec: LoopSpec, dob_spec) ->
     gs = controller.shaping.to_zpk() if controller.shaping is not None else None
     notch = controller.notch
     out = []
-    for cid, p in plants:
+    for i, (cid, p) in enumerate(plants):
         cl = closed_loop(p.ss, k_ss)
         rad = cl.max_pole_radius()
         poles = p.ss.poles()
         if gs is not None:
             poles = np.concatenate([poles, gs.poles])
         f = resonance_grid(1.0, nyq * (1 - 1e-5), loop_spec.grid_points, poles, ts, dob_spec.resonance_points)
-        gp = ss_freqresp(p.ss, f)
+        gp = (responses[i] if responses is not None else SchurResponse(p.ss))(f)
         pside = outer_plant(f, gp, controller.q, controller.nominal, gs, notch)
         m = loop_margins(f, controller.pd.freqresp(f) * pside,
                          dob_sensitivity(f, gp, controller.q, controller.nominal, gs))

@@ -17,8 +17,12 @@ and, for the robust design, for every plant of a set at once (the pairs
 be the same problem). Three independent answers are computed and must agree:
 
 1. the NLP in CasADi/IPOPT (one variable ``ln f_c``, one smooth constraint per
-   grid point; ``|Q|^2 = (9u + 1) / (u + 1)^3`` with ``u = (tau W_k)^2`` and
-   ``W_k = (2/Ts) tan(w_k Ts / 2)`` is exact for the bilinear Q), started from
+   grid point that can bind near the scan's answer, i.e. with ``|Q Delta|``
+   at least half the bound at the ends of the scan's bracket; the answer is
+   re-checked on every point and the NLP re-solved with all constraints if
+   any other one binds; ``|Q|^2 = (9u + 1) / (u + 1)^3`` with
+   ``u = (tau W_k)^2`` and ``W_k = (2/Ts) tan(w_k Ts / 2)`` is exact for the
+   bilinear Q), started from
 2. a dense scan of ``f_c`` (global, coarse), and checked against
 3. the closed form on the grid: for each ``k`` the feasible cutoffs are an
    interval ``[0, c_k]`` (``b_k = (1 - margin)/|Delta_k| < 1``), everything
@@ -48,9 +52,10 @@ from designer.errors import InfeasibleDesignError, SolverError, SpecError
 from designer.problem.fields import check_params, param
 
 __all__ = ["DobSpec", "QCutoffResult", "ZeroCheck", "q_mag2", "cutoff_closed_form", "max_q_cutoff", "delta_pairs",
-           "nominal_zero_check"]
+           "delta_grids", "delta_on_grid", "nominal_zero_check"]
 
 _QPEAK2 = 27.0 / 16.0  # max over u of (9u + 1) / (u + 1)^3, at u = 1/3
+_NEAR = 0.5  # the NLP gets the constraints with |Q Delta| >= _NEAR x bound near the scan's answer
 
 
 @dataclass(frozen=True)
@@ -92,7 +97,12 @@ def q_mag2(f_c_hz, f_hz, ts_s: float) -> np.ndarray:
     ts_s : float
         Sample time [s].
     """
-    u = (_warped(f_hz, ts_s) / (2 * np.pi * np.asarray(f_c_hz, float))) ** 2
+    return _q_mag2_w(f_c_hz, _warped(f_hz, ts_s))
+
+
+def _q_mag2_w(f_c_hz, w):
+    """``|Q|^2`` from the warped frequencies ``w = (2/Ts) tan(w Ts / 2)`` (the operations of :func:`q_mag2`)."""
+    u = (w / (2 * np.pi * np.asarray(f_c_hz, float))) ** 2
     return (9 * u + 1) / (u + 1) ** 3
 
 
@@ -172,7 +182,9 @@ class QCutoffResult:
     iterations : int
         IPOPT iterations.
     n_constraints : int
-        Grid constraints passed to the NLP (those that can bind).
+        Grid constraints passed to the NLP: those with ``|Q Delta|`` at least
+        half the bound at the ends of the scan's bracket (the others cannot
+        bind there; the answer is re-checked on every point).
     n_points : int
         Grid points (all plants).
     n_plants : int
@@ -229,7 +241,8 @@ class QCutoffResult:
                 * (1 + 1e-9))
 
 
-def _nlp(w, b2, v0, v_lo, v_hi, f_ref):
+def _nlp(w, b2, f_ref):
+    """IPOPT solver of ``max v s.t. ln|Q|^2 <= ln b2_k`` (``f_c = f_ref e^v``), built once per design."""
     import casadi as ca
 
     v = ca.SX.sym("v")
@@ -239,9 +252,13 @@ def _nlp(w, b2, v0, v_lo, v_hi, f_ref):
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
             "ipopt.constr_viol_tol": 1e-12, "ipopt.max_iter": 500}
     solver = ca.nlpsol("q_cutoff", "ipopt", {"x": v, "f": -v, "g": g}, opts)
-    sol = solver(x0=v0, lbx=v_lo, ubx=v_hi, ubg=0.0, lbg=-np.inf)
-    st = solver.stats()
-    return float(sol["x"]), st["return_status"], int(st["iter_count"])
+
+    def solve(v0, v_lo, v_hi):
+        sol = solver(x0=v0, lbx=v_lo, ubx=v_hi, ubg=0.0, lbg=-np.inf)
+        st = solver.stats()
+        return float(sol["x"]), st["return_status"], int(st["iter_count"])
+
+    return solve
 
 
 def max_q_cutoff(f_hz, delta_abs, ts_s: float, spec: DobSpec, label: str, verify=None, n_plants: int = 1
@@ -283,7 +300,13 @@ def max_q_cutoff(f_hz, delta_abs, ts_s: float, spec: DobSpec, label: str, verify
     lo = spec.cutoff_min_hz
     hi = spec.cutoff_max_hz or 0.9 * 0.5 / ts_s
     scan = np.geomspace(lo, hi, spec.scan_points)
-    peaks = np.array([np.max(np.sqrt(q_mag2(fc, f, ts_s)) * d) for fc in scan])
+    w = _warped(f, ts_s)
+    # Points with |Delta| sqrt(27/16) < bound satisfy the bound for every cutoff (|Q|^2 <= 27/16, the factor
+    # 1 + 1e-12 covers rounding): the scan looks only at the others (the same ok/peak wherever it matters).
+    can = d * np.sqrt(_QPEAK2) * (1 + 1e-12) >= bound
+    wc, dc = w[can], d[can]
+    peaks = (np.array([np.max(np.sqrt(_q_mag2_w(fc, wc)) * dc) for fc in scan]) if np.any(can)
+             else np.zeros(scan.size))
     ok = peaks <= bound
     exact = cutoff_closed_form(f, d, ts_s, spec.margin, hi)
     if not ok[0] or exact < lo:
@@ -298,39 +321,126 @@ def max_q_cutoff(f_hz, delta_abs, ts_s: float, spec: DobSpec, label: str, verify
     with np.errstate(divide="ignore"):
         b2 = np.where(d > 0, (bound / d) ** 2, np.inf)
     act = b2 < _QPEAK2
-    w = _warped(f, ts_s)
     f_ref = 1000.0
     v_lo, v_hi = np.log(lo / f_ref), np.log(hi / f_ref)
+    step = float(scan[1] / scan[0])
+
+    def near(fa, fb):
+        """Constraints that can bind for a cutoff in [fa, fb]: |Q Delta| >= _NEAR x bound at an end."""
+        qn = np.maximum(np.sqrt(_q_mag2_w(fa, w)), np.sqrt(_q_mag2_w(fb, w))) * d
+        return act & (qn >= _NEAR * bound)
+
+    def run(sel, v0):
+        v, st, it = _nlp(w[sel], b2[sel], f_ref)(v0, v_lo, v_hi)
+        return float(f_ref * np.exp(v)), st, it, int(np.sum(sel))
+
     if np.any(act):
-        v, status, iters = _nlp(w[act], b2[act], np.log(scan_best / f_ref), v_lo, v_hi, f_ref)
+        # The NLP gets the constraints that can bind near the scan's bracket [scan_best, next scan point]; the
+        # answer is re-checked against every point below (and the full NLP solved if any other one binds).
+        fc, status, iters, n_con = run(near(scan_best, min(scan_best * step, hi)), np.log(scan_best / f_ref))
         if status != "Solve_Succeeded":
             raise SolverError(f"IPOPT did not solve the {label} Q-cutoff NLP: status '{status}' after {iters} "
                               f"iterations")
-        fc = float(f_ref * np.exp(v))
         if abs(fc - exact) > 1e-6 * exact:
             # The scan missed a feasible island beyond its best point: restart the NLP inside it.
-            v, status, it2 = _nlp(w[act], b2[act], np.log(exact * (1 - 1e-7) / f_ref), v_lo, v_hi, f_ref)
+            fc, status, it2, n_con = run(near(exact * (1 - 1e-7), exact), np.log(exact * (1 - 1e-7) / f_ref))
             iters += it2
-            fc = float(f_ref * np.exp(v))
             if status != "Solve_Succeeded":
                 raise SolverError(f"IPOPT did not solve the {label} Q-cutoff NLP (restart): status '{status}'")
+        if np.max(np.sqrt(_q_mag2_w(fc, w)) * d) > bound * (1 + 1e-9):
+            # a constraint left out binds after all: solve with every constraint that can bind anywhere
+            fc, status, it2, n_con = run(act, np.log(min(fc, scan_best) / f_ref))
+            iters += it2
+            if status != "Solve_Succeeded":
+                raise SolverError(f"IPOPT did not solve the {label} Q-cutoff NLP (all constraints): status "
+                                  f"'{status}'")
     else:
-        status, iters, fc = "Solve_Succeeded", 0, hi
+        status, iters, fc, n_con = "Solve_Succeeded", 0, hi, 0
     if abs(fc - exact) > 1e-6 * exact:
         raise SolverError(f"{label} Q cutoff: IPOPT's {fc:.9g} Hz differs from the closed-form grid maximum "
                           f"{exact:.9g} Hz")
-    qa = np.sqrt(q_mag2(fc, f, ts_s)) * d
+    qa = np.sqrt(_q_mag2_w(fc, w)) * d
     kb = int(np.argmax(qa))
     q = q_filter(fc, ts_s, spec.q_family)
     fv, dv = (f, d) if verify is None else (np.asarray(verify[0], float), np.asarray(verify[1], float))
     qv = np.abs(q.freqresp(fv)) * dv
     kv = int(np.argmax(qv))
-    return QCutoffResult(label, fc, tau_from_cutoff(fc), spec.margin, status, iters, int(np.sum(act)), int(f.size),
-                         int(n_plants), scan_best, float(scan[1] / scan[0]), float(exact), float(f[kb]),
+    return QCutoffResult(label, fc, tau_from_cutoff(fc), spec.margin, status, iters, n_con, int(f.size),
+                         int(n_plants), scan_best, step, float(exact), float(f[kb]),
                          float(qa[kb]), float(qv[kv]), float(fv[kv]), int(fv.size), bool(fc >= hi * (1 - 1e-9)))
 
 
-def delta_pairs(plants, nominal, ts_s: float, spec: DobSpec, gs=None, factor: int = 1):
+def delta_on_grid(f_hz, gp, nominal, gs=None) -> np.ndarray:
+    """``|Delta|`` of eq. 3.11 (``gs = None``) or ``|Delta_bar|`` of eq. 3.19 from a plant response.
+
+    Parameters
+    ----------
+    f_hz : array_like
+        Frequencies [Hz].
+    gp : array_like of complex
+        ``G_p(e^{j w Ts})`` on ``f_hz`` (model or measured data).
+    nominal : NominalModel
+        ``G_n = z^-m G_ni``.
+    gs : Zpk, optional
+        Shaping filter.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``|G_p G_s / G_n - 1|`` on ``f_hz``.
+    """
+    f = np.asarray(f_hz, float)
+    h = np.asarray(gp, complex)
+    if gs is not None:
+        h = h * gs.freqresp(f)
+    return np.abs(h / nominal.freqresp(f) - 1.0)
+
+
+def delta_grids(plants, nominal, ts_s: float, spec: DobSpec, gs=None, factor: int = 1, responses=None
+                ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``(f_hz, |Delta|)`` per plant, each on its own grid resolving every resonance.
+
+    Parameters
+    ----------
+    plants : sequence of DiscretePlant
+        Discrete plants (``.ss``); the grid of each adds points at its poles
+        and at the poles of ``gs``.
+    nominal : NominalModel
+        ``G_n = z^-m G_ni``.
+    ts_s : float
+        Sample time [s].
+    spec : DobSpec
+        Grid sizes.
+    gs : Zpk, optional
+        Shaping filter (``Delta_bar`` of eq. 3.19); ``None`` gives eq. 3.11.
+    factor : int
+        Grid density multiplier (the verification grid uses ``verify_factor``).
+    responses : sequence of callable, optional
+        ``responses[i](f_hz)`` gives the response of ``plants[i]`` (e.g. a
+        :class:`~designer.synthesis._freq.CachedResponse` shared between
+        designs); default a fresh :class:`~designer.synthesis._freq.SchurResponse`.
+
+    Returns
+    -------
+    list of (numpy.ndarray, numpy.ndarray)
+        Frequencies [Hz] and ``|Delta|`` of each plant.
+    """
+    from designer.synthesis._freq import SchurResponse, resonance_grid
+
+    nyq = 0.5 / ts_s
+    out = []
+    for i, p in enumerate(plants):
+        poles = p.ss.poles()
+        if gs is not None:
+            poles = np.concatenate([poles, gs.poles])
+        f = resonance_grid(spec.grid_f_min_hz, nyq * (1 - 1e-5), spec.grid_points * factor, poles, ts_s,
+                           spec.resonance_points * factor)
+        resp = responses[i] if responses is not None else SchurResponse(p.ss)
+        out.append((f, delta_on_grid(f, resp(f), nominal, gs)))
+    return out
+
+
+def delta_pairs(plants, nominal, ts_s: float, spec: DobSpec, gs=None, factor: int = 1, responses=None):
     """``(f_hz, |Delta|)`` pooled over ``plants`` on grids resolving every resonance.
 
     Parameters
@@ -348,28 +458,16 @@ def delta_pairs(plants, nominal, ts_s: float, spec: DobSpec, gs=None, factor: in
         Shaping filter (``Delta_bar`` of eq. 3.19); ``None`` gives eq. 3.11.
     factor : int
         Grid density multiplier (the verification grid uses ``verify_factor``).
+    responses : sequence of callable, optional
+        Plant responses (see :func:`delta_grids`).
 
     Returns
     -------
     (numpy.ndarray, numpy.ndarray)
         Frequencies [Hz] and ``|Delta|``, concatenated over plants.
     """
-    from designer.synthesis._freq import resonance_grid, ss_freqresp
-
-    nyq = 0.5 / ts_s
-    fs, ds = [], []
-    for p in plants:
-        poles = p.ss.poles()
-        if gs is not None:
-            poles = np.concatenate([poles, gs.poles])
-        f = resonance_grid(spec.grid_f_min_hz, nyq * (1 - 1e-5), spec.grid_points * factor, poles, ts_s,
-                           spec.resonance_points * factor)
-        h = ss_freqresp(p.ss, f)
-        if gs is not None:
-            h = h * gs.freqresp(f)
-        fs.append(f)
-        ds.append(np.abs(h / nominal.freqresp(f) - 1.0))
-    return np.concatenate(fs), np.concatenate(ds)
+    parts = delta_grids(plants, nominal, ts_s, spec, gs, factor, responses)
+    return np.concatenate([f for f, _ in parts]), np.concatenate([d for _, d in parts])
 
 
 @dataclass(frozen=True)
@@ -398,7 +496,17 @@ class ZeroCheck:
 
 
 def nominal_zero_check(nominal, q, tol: float = 1e-9) -> ZeroCheck:
-    """Check the zeros of ``G_n`` (eq. 3.14) with the unit-circle rule of the module doc."""
+    """Check the zeros of ``G_n`` (eq. 3.14) with the unit-circle rule of the module doc.
+
+    Parameters
+    ----------
+    nominal : NominalModel
+        ``G_n = z^-m G_ni``.
+    q : Zpk
+        The Q filter that must cancel any zero on the unit circle.
+    tol : float
+        Distance from the unit circle within which a zero counts as on it.
+    """
     from designer.synthesis.dob import q_times_gni_inv
 
     z = tuple(complex(v) for v in nominal.gni.zeros)

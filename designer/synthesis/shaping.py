@@ -42,7 +42,7 @@ from designer.lti.zpk import Zpk
 from designer.problem.fields import check_params, param
 
 __all__ = ["ShapingSpec", "Notch", "GridSearch", "NotchFit", "ShapingResult", "select_modes", "fit_notches",
-           "notch_db", "shaping_filter", "design_shaping"]
+           "notch_db", "shaping_filter", "design_shaping", "frd_grid", "interval_weights"]
 
 
 @dataclass(frozen=True)
@@ -66,6 +66,12 @@ class ShapingSpec:
     delay_band_hz: float = param(3000.0, doc="phase matching up to this frequency (eq. 3.27)", unit="Hz", gt=0)
     delay_max_steps: int = param(6, doc="largest delay m added to the nominal model", min=0, max=50)
     delay_f_min_hz: float = param(10.0, doc="lowest frequency of the phase-matching grid", unit="Hz", gt=0)
+    frd_prominence_db: float = param(0.5, doc="FRD-only plants: smallest prominence of a peak of |G_p| w^2/K0 "
+                                          "taken as a candidate mode", unit="dB", gt=0)
+    frd_fit_weights: Literal["interval", "equal"] = param(
+        "interval", doc="FRD-only plants: weight of a measured point in eq. 3.25: the frequency interval it "
+                        "stands for (the sum approximates the integral over the band wherever the sweep was "
+                        "densified) or equal")
 
     def __post_init__(self):
         check_params(self)
@@ -105,7 +111,19 @@ class Notch:
 
 
 def notch_db(f_hz, notch_f_hz, zeta, x) -> np.ndarray:
-    """``20 log10 |G_s(j w)|`` of the notch product (eq. 3.23-3.24), shape ``(len(f_hz),)`` [dB]."""
+    """``20 log10 |G_s(j w)|`` of the notch product (eq. 3.23-3.24), shape ``(len(f_hz),)`` [dB].
+
+    Parameters
+    ----------
+    f_hz : array_like
+        Frequencies [Hz].
+    notch_f_hz : array_like
+        Notch centres [Hz].
+    zeta : array_like
+        Numerator dampings.
+    x : array_like
+        Notch coefficients (denominator dampings).
+    """
     f = np.asarray(f_hz, float)[None, :]
     r2 = (f / np.asarray(notch_f_hz, float)[:, None]) ** 2
     a = (1 - r2) ** 2  # A_k / w_i^4
@@ -172,7 +190,7 @@ class NotchFit:
     x : tuple of float
         Optimal notch coefficients ``x_i = sqrt(y_i)``.
     objective : float
-        Mean squared residual at ``x`` [dB^2].
+        Mean squared residual at ``x`` (weighted mean if the fit has weights) [dB^2].
     residual_rms_db : float
         ``sqrt(objective)`` [dB].
     status : str
@@ -206,54 +224,78 @@ class NotchFit:
         return self.grid.best_objective >= self.objective * (1 - 1e-9) - 1e-12
 
 
-def _solve_ipopt(a, b, z2, t, y0):
+def _notch_solver(a, b, z2, t, sw=None):
+    """IPOPT solver of eq. 3.25-3.26 for the data ``(a, b, z2, t)``, built once; ``solve(y0)`` re-solves.
+
+    ``sw``: square roots of the point weights (mean weight 1); ``None``: every point counts once.
+    """
     import casadi as ca
 
     d, k = a.shape
     y = ca.SX.sym("y", d)
     aa, bb = ca.DM(a), ca.DM(b)
     fk = ca.sum1(10 * ca.log10(aa + bb * ca.repmat(z2, 1, k)) - 10 * ca.log10(aa + bb * ca.repmat(y, 1, k)))
-    obj = ca.sumsqr(fk.T - ca.DM(t)) / k
+    if sw is None:
+        obj = ca.sumsqr(fk.T - ca.DM(t)) / k
+    else:
+        obj = ca.sumsqr((fk.T - ca.DM(t)) * ca.DM(sw)) / k
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
             "ipopt.max_iter": 1000}
     solver = ca.nlpsol("notch_fit", "ipopt", {"x": y, "f": obj}, opts)
-    sol = solver(x0=y0, lbx=np.ravel(z2), ubx=np.ones(d))
-    st = solver.stats()
     grad = ca.Function("g", [y], [ca.gradient(obj, y)])
-    ystar = np.array(sol["x"]).ravel()
-    return ystar, float(sol["f"]), st["return_status"], int(st["iter_count"]), np.array(grad(ystar)).ravel()
+
+    def solve(y0):
+        sol = solver(x0=y0, lbx=np.ravel(z2), ubx=np.ones(d))
+        st = solver.stats()
+        ystar = np.array(sol["x"]).ravel()
+        return ystar, float(sol["f"]), st["return_status"], int(st["iter_count"]), np.array(grad(ystar)).ravel()
+
+    return solve
 
 
-def _objective_grid(axes, a, b, z2, t):
-    """Objective on the tensor grid ``axes`` (list of x arrays) by the Gram expansion."""
+def _solve_ipopt(a, b, z2, t, y0, built=None, sw=None):
+    """Solve the notch-fit NLP from ``y0``; ``built`` (a dict owned by the caller) keeps the solver for re-solves."""
+    if built is None:
+        return _notch_solver(a, b, z2, t, sw)(y0)
+    if "solve" not in built:
+        built["solve"] = _notch_solver(a, b, z2, t, sw)
+    return built["solve"](y0)
+
+
+def _objective_grid(axes, a, b, z2, t, sw=None):
+    """Objective on the tensor grid ``axes`` (list of x arrays) by the Gram expansion (``sw``: sqrt weights)."""
     d = len(axes)
     contrib = [10 * np.log10(a[i][None, :] + b[i][None, :] * z2[i]) - 10 * np.log10(
         a[i][None, :] + b[i][None, :] * axes[i][:, None] ** 2) for i in range(d)]
+    if sw is not None:
+        contrib = [c * sw[None, :] for c in contrib]
+        t = t * sw
     k = t.size
     total = np.full(tuple(len(ax) for ax in axes), float(t @ t))
-    for i in range(d):
+    for i in range(d):  # in place: the same additions in the same order as total = total + ..., no temporaries
         shape = [1] * d
         shape[i] = -1
-        total = total + (np.einsum("pk,pk->p", contrib[i], contrib[i]) - 2 * contrib[i] @ t).reshape(shape)
+        total += (np.einsum("pk,pk->p", contrib[i], contrib[i]) - 2 * contrib[i] @ t).reshape(shape)
         for j in range(i + 1, d):
             g = 2 * contrib[i] @ contrib[j].T
             sh = [1] * d
             sh[i], sh[j] = g.shape
-            total = total + g.reshape(sh)
-    return total / k
+            total += g.reshape(sh)
+    total /= k
+    return total
 
 
-def _grid_search(a, b, zeta, t, n):
+def _grid_search(a, b, zeta, t, n, sw=None):
     d = len(zeta)
     axes = [np.geomspace(zeta[i], 1.0, n) for i in range(d)]
-    j = _objective_grid(axes, a, b, zeta**2, t)
+    j = _objective_grid(axes, a, b, zeta**2, t, sw)
     idx = np.unravel_index(int(np.argmin(j)), j.shape)
     best = float(j[idx])
     xb = np.array([axes[i][idx[i]] for i in range(d)])
     step = np.log(axes[0][1] / axes[0][0]) if n > 1 else 0.0
     fine = [np.clip(np.exp(np.linspace(np.log(xb[i]) - 1.5 * step, np.log(xb[i]) + 1.5 * step, n)), zeta[i], 1.0)
             for i in range(d)]
-    jf = _objective_grid(fine, a, b, zeta**2, t)
+    jf = _objective_grid(fine, a, b, zeta**2, t, sw)
     idf = np.unravel_index(int(np.argmin(jf)), jf.shape)
     if jf[idf] < best:
         best = float(jf[idf])
@@ -261,7 +303,8 @@ def _grid_search(a, b, zeta, t, n):
     return GridSearch(n, best, tuple(float(v) for v in xb), 2 * n**d)
 
 
-def fit_notches(f_hz, target_db, notch_f_hz, zeta, x_init: float = 0.1, grid_points: int = 0) -> NotchFit:
+def fit_notches(f_hz, target_db, notch_f_hz, zeta, x_init: float = 0.1, grid_points: int = 0,
+                weights=None) -> NotchFit:
     """Solve eq. 3.25-3.26 for the notch coefficients.
 
     Parameters
@@ -276,6 +319,10 @@ def fit_notches(f_hz, target_db, notch_f_hz, zeta, x_init: float = 0.1, grid_poi
         Initial ``x_i`` (the report: 0.1).
     grid_points : int
         Grid-search points per coefficient (0: ``min(60, 3e6^(1/d))``).
+    weights : array_like, optional
+        Positive weight of every point in the sum of eq. 3.25 (e.g. the
+        frequency interval a measured point stands for); the objective is
+        then the weighted mean squared residual. Default: every point once.
 
     Returns
     -------
@@ -299,16 +346,23 @@ def fit_notches(f_hz, target_db, notch_f_hz, zeta, x_init: float = 0.1, grid_poi
     a, b = (1 - r2) ** 2, 4 * r2
     z2 = (zeta**2)[:, None]
     y0 = np.clip(np.full(d, x_init**2), zeta**2, 1.0)
-    ystar, obj, status, iters, grad = _solve_ipopt(a, b, z2, t, y0)
+    sw = None
+    if weights is not None:
+        wts = np.asarray(weights, float)
+        if wts.shape != f.shape or np.any(~(wts > 0)):
+            raise SpecError(f"weights must be positive, one per frequency ({f.size}), got shape {wts.shape}")
+        sw = np.sqrt(wts / np.mean(wts))
+    built: dict = {}  # the NLP is built once; a restart from a grid point re-solves it
+    ystar, obj, status, iters, grad = _solve_ipopt(a, b, z2, t, y0, built, sw)
     if status != "Solve_Succeeded":
         raise SolverError(f"IPOPT did not solve the notch fit (eq. 3.25): status '{status}' after {iters} "
                           f"iterations")
     n = grid_points or int(min(60, np.floor(3e6 ** (1 / d))))
-    grid = _grid_search(a, b, zeta, t, max(n, 3))
+    grid = _grid_search(a, b, zeta, t, max(n, 3), sw)
     restarts = 0
     if grid.best_objective < obj * (1 - 1e-9) - 1e-12:
         # The grid saw a better basin: re-solve from there (multistart), keep the best.
-        y2, obj2, st2, it2, g2 = _solve_ipopt(a, b, z2, t, np.array(grid.best_x) ** 2)
+        y2, obj2, st2, it2, g2 = _solve_ipopt(a, b, z2, t, np.array(grid.best_x) ** 2, built, sw)
         iters += it2
         restarts = 1
         if st2 != "Solve_Succeeded":
@@ -326,7 +380,15 @@ def fit_notches(f_hz, target_db, notch_f_hz, zeta, x_init: float = 0.1, grid_poi
 
 
 def shaping_filter(notches, ts_s: float) -> tuple[Zpk, Zpk]:
-    """Continuous ``G_s(s)`` (eq. 3.22) and its matched pole-zero discretisation (unit DC gain)."""
+    """Continuous ``G_s(s)`` (eq. 3.22) and its matched pole-zero discretisation (unit DC gain).
+
+    Parameters
+    ----------
+    notches : sequence of Notch
+        The notches.
+    ts_s : float
+        Sample time [s].
+    """
     gs = None
     for n in notches:
         gs = n.zpk() if gs is None else gs * n.zpk()
@@ -354,6 +416,9 @@ class ShapingResult:
         ``"continuous"`` or ``"discrete"`` magnitudes.
     gs_continuous, gs : Zpk
         ``G_s(s)`` and ``G_s(z)`` (matched, eq. 3.22).
+    identified : tuple of IdentifiedMode or None
+        FRD-only plants: every resonance identified in the fitting band
+        (:func:`~designer.synthesis.frd_modes.identify_modes`), notched or not.
     """
 
     notches: tuple[Notch, ...]
@@ -367,6 +432,7 @@ class ShapingResult:
     response: str = "continuous"
     gs_continuous: Zpk | None = None
     gs: Zpk | None = None
+    identified: tuple | None = None
 
     @property
     def x(self) -> tuple[float, ...]:
@@ -397,6 +463,8 @@ def design_shaping(plant, spec: ShapingSpec) -> ShapingResult:
     k0 = plant.nominal_gain
     band = spec.fit_band_hz
     modes = getattr(plant.continuous, "modes", None)
+    if not plant.has_model and plant.frd is not None:
+        return _design_shaping_frd(plant, spec)
     if spec.modes_hz:
         sel, fc, zeta, dom = "problem file", [], [], []
         for i, fm in enumerate(spec.modes_hz):
@@ -448,3 +516,93 @@ def design_shaping(plant, spec: ShapingSpec) -> ShapingResult:
     notches = tuple(Notch(float(a), float(z), float(x)) for a, z, x in zip(fc, zeta, fit.x))
     gsc, gsd = shaping_filter(notches, ts)
     return ShapingResult(notches, fit, sel, tuple(dom), f, target, plant_db, nominal_db, spec.fit_response, gsc, gsd)
+
+
+def frd_grid(frd, f_lo_hz: float, f_hi_hz: float, ts_s: float) -> np.ndarray:
+    """The measured frequencies of ``frd`` in ``[f_lo_hz, f_hi_hz]``, at most Nyquist [Hz].
+
+    Parameters
+    ----------
+    frd : FrequencyResponseData
+        Measured data.
+    f_lo_hz, f_hi_hz : float
+        Band [Hz].
+    ts_s : float
+        Servo sample time [s] (the grid stays at or below its Nyquist frequency).
+    """
+    f = frd.f_hz
+    return np.array(f[(f >= f_lo_hz) & (f <= min(f_hi_hz, 0.5 / ts_s))])
+
+
+def interval_weights(f_hz) -> np.ndarray:
+    """Frequency interval each point of an increasing grid stands for (trapezoid rule) [Hz].
+
+    Parameters
+    ----------
+    f_hz : array_like
+        Increasing frequencies (at least two) [Hz].
+    """
+    f = np.asarray(f_hz, float)
+    e = np.concatenate([[f[0]], 0.5 * (f[1:] + f[:-1]), [f[-1]]])
+    return np.diff(e)
+
+
+def _design_shaping_frd(plant, spec: ShapingSpec) -> ShapingResult:
+    """The shaping filter from FRD data alone: identified modes, eq. 3.25 on the measured points."""
+    from designer.synthesis.dob import nominal_double_integrator
+    from designer.synthesis.frd_modes import identify_modes
+
+    ts, k0, band = plant.ts_s, plant.nominal_gain, spec.fit_band_hz
+    frd = plant.frd
+    f = frd_grid(frd, band[0], band[1], ts)
+    if f.size < 10:
+        raise SpecError(f"the FRD has {f.size} measured points in the fitting band {list(band)} Hz; eq. 3.25 needs "
+                        f"at least 10", key="shaping.fit_band_hz")
+    fa = frd_grid(frd, 0.0, np.inf, ts)  # peaks in the band; their fitting windows may reach beyond it
+    ident = identify_modes(fa, frd.freqresp(fa), k0, frd.ts_s, band, spec.frd_prominence_db)
+    if spec.modes_hz:
+        sel, fc, zeta, dom = "problem file", [], [], []
+        for i, fm in enumerate(spec.modes_hz):
+            if spec.notch_zeta:
+                fc.append(fm)
+                zeta.append(spec.notch_zeta[i])
+                dom.append(float("nan"))
+                continue
+            if not ident:
+                raise SpecError(f"no resonance identified in the FRD in {list(band)} Hz; give shaping.notch_zeta "
+                                f"with shaping.modes_hz", key="shaping.modes_hz")
+            mm = min(ident, key=lambda m: abs(m.f_hz - fm))
+            if abs(mm.f_hz - fm) > 0.02 * fm:
+                raise SpecError(f"{fm:g} Hz is not a mode identified in the FRD (within 2 %); identified: "
+                                f"{[round(m.f_hz, 1) for m in ident]} Hz", key="shaping.modes_hz")
+            fc.append(mm.f_hz)
+            zeta.append(mm.zeta)
+            dom.append(mm.dominance_db)
+    else:
+        picked = [m for m in ident if m.dominance_db >= spec.dominance_db]
+        if not picked:
+            raise SpecError(f"no resonance identified in the FRD in {list(band)} Hz rises {spec.dominance_db} dB "
+                            f"above the nominal model (identified: "
+                            f"{[(round(m.f_hz, 1), round(m.dominance_db, 1)) for m in ident]}); lower "
+                            f"shaping.dominance_db or list shaping.modes_hz", key="shaping.dominance_db")
+        sel = "identified from the FRD"
+        fc, zeta, dom = [m.f_hz for m in picked], [m.zeta for m in picked], [m.dominance_db for m in picked]
+    if spec.fit_response == "continuous":
+        if frd.ts_s is not None:
+            raise SpecError("fit_response = 'continuous' needs the continuous response; the FRD was measured on "
+                            "the sampled system (plant.frd_sampled = true): use fit_response = 'discrete'",
+                            key="shaping.fit_response")
+        gp = frd.freqresp(f)
+        gn = k0 / (2j * np.pi * f) ** 2
+    else:
+        gp = plant.discrete_freqresp(f)
+        gn = nominal_double_integrator(k0, ts, 0).freqresp(f)
+    plant_db = 20 * np.log10(np.abs(gp))
+    nominal_db = 20 * np.log10(np.abs(gn))
+    target = nominal_db - plant_db
+    wts = interval_weights(f) if spec.frd_fit_weights == "interval" else None
+    fit = fit_notches(f, target, fc, zeta, spec.x_init, spec.grid_search_points, wts)
+    notches = tuple(Notch(float(a), float(z), float(x)) for a, z, x in zip(fc, zeta, fit.x))
+    gsc, gsd = shaping_filter(notches, ts)
+    return ShapingResult(notches, fit, sel, tuple(dom), f, target, plant_db, nominal_db, spec.fit_response, gsc, gsd,
+                         identified=ident)

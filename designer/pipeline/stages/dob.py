@@ -6,6 +6,14 @@ Fig. 3.10-3.12 and 3.8 analogues, the loop's Bode plot and margins, the
 certificates of every optimisation and the report's published numbers beside
 this run's. ``data`` is the :class:`~designer.synthesis.dob_design.DobDesign`
 (``.shaped`` and ``.standard`` are :class:`~designer.synthesis.dob.DobController`).
+
+For an FRD-only plant (:mod:`designer.synthesis.dob_frd`) the same keys,
+coefficients and figures come from the measured data; what needs a model is
+reported as ``"n/a (FRD only)"`` (closed-loop pole radii, robust cutoffs), the
+identified modes get their own table, and stability is the data-based
+statement (small-gain certificates and the Nyquist count with its assumptions).
+The Fig. 3.8/3.12 analogue is drawn from the verification data the Q-cutoff
+designs computed (nothing is evaluated again for the report).
 """
 
 from __future__ import annotations
@@ -40,23 +48,42 @@ def _margins_dict(m) -> dict:
             "gain_margin_db": _num(m.gain_margin_db), "sensitivity_peak_db": _num(m.sensitivity_peak_db)}
 
 
+_NA_ROBUST = "n/a (FRD only: one measured plant, no perturbed set)"
+_NA_POLES = "n/a (FRD only)"
+
+
 def _q_dict(q) -> dict:
+    if q is None:
+        return _NA_ROBUST
     return {"q_cutoff_hz": q.f_c_hz, "tau_s": q.tau_s, "small_gain_peak": q.verify_peak,
             "small_gain_peak_f_hz": q.verify_peak_f_hz, "design_peak": q.design_peak, "binding_f_hz": q.binding_f_hz,
             "closed_form_hz": q.exact_f_c_hz, "scan_hz": q.scan_f_c_hz, "solver_status": q.status,
             "solver_iterations": q.iterations, "n_plants": q.n_plants, "verify_points": q.verify_points}
 
 
-def _summary(d, plant) -> dict:
+def _nyquist_dict(n) -> dict:
+    return {"unstable_poles": n.unstable_poles, "phase_change_deg": n.phase_change_deg,
+            "f_first_hz": n.f_first_hz, "f_last_hz": n.f_last_hz, "delta_allowed_below_first": n.delta_allowed,
+            "delta_measured_at_first": n.delta_measured, "gain_allowed_above_last": _num(n.gain_allowed),
+            "gain_measured_at_last": n.gain_measured, "max_phase_step_deg": n.max_phase_step_deg,
+            "edges_ok": n.edges_ok, "stable": n.stable}
+
+
+def _summary(d, plant, sspec=None) -> dict:
     sh, pdd = d.shaping, d.pd
     lc, ls = d.loop_shaped, d.loop_standard
-    cases = [{"case_id": a.case_id, "shaped_max_pole_radius": a.max_pole_radius, "shaped_stable": a.stable,
-              "shaped_small_gain_peak": a.small_gain_peak, "standard_max_pole_radius": b.max_pole_radius,
+    frd = d.basis == "frd"
+    cases = [{"case_id": a.case_id, "shaped_max_pole_radius": _NA_POLES if frd else a.max_pole_radius,
+              "shaped_stable": a.stable,
+              "shaped_small_gain_peak": a.small_gain_peak,
+              "standard_max_pole_radius": _NA_POLES if frd else b.max_pole_radius,
               "standard_stable": b.stable, **{f"shaped_{k}": v for k, v in _margins_dict(a.margins).items()},
-              **{f"standard_{k}": v for k, v in _margins_dict(b.margins).items()}}
+              **{f"standard_{k}": v for k, v in _margins_dict(b.margins).items()},
+              **({"shaped_nyquist": _nyquist_dict(a.nyquist), "standard_nyquist": _nyquist_dict(b.nyquist)}
+                 if frd else {})}
              for a, b in zip(lc.cases, ls.cases)]
     unit = f"{plant.input_unit}/{plant.output_unit}"
-    return {
+    out = {
         "shaping": {"notch_f_hz": [n.f_hz for n in sh.notches], "notch_zeta": [n.zeta for n in sh.notches],
                     "notch_x": list(sh.x), "selection": sh.selection, "fit_band_hz": [float(sh.f_hz[0]),
                                                                                     float(sh.f_hz[-1])],
@@ -89,6 +116,22 @@ def _summary(d, plant) -> dict:
                               "pd": "redesigned" if d.pd_standard is not None else "same as shaped"},
                  "cases": cases},
     }
+    if frd:
+        out["shaping"].update({
+            "basis": "frd", "fit_points": int(sh.f_hz.size), "fit_weights": getattr(sspec, "frd_fit_weights", None),
+            "identified_modes": [{"f_hz": m.f_hz, "zeta": m.zeta, "peak_f_hz": m.peak_f_hz, "peak_db": m.peak_db,
+                                  "dominance_db": m.dominance_db, "zeta_half_power": _num(m.zeta_half_power),
+                                  "fit_points": m.fit_points, "fit_band_hz": list(m.fit_band_hz),
+                                  "fit_residual": m.fit_residual,
+                                  "notched": any(abs(n.f_hz - m.f_hz) < 1e-9 for n in sh.notches)}
+                                 for m in sh.identified]})
+        out["dob"]["basis"] = "frd"
+        out["dob"]["grid"] = "measured points (design = verification grid)"
+        out["loop"]["stability_basis"] = ("Nyquist count on the measured data (assumption A1: the plant's only "
+                                          "poles on or outside the unit circle are the rigid-body double pole at "
+                                          "z = 1; A2/A3 at the band edges, see nyquist)")
+        out["loop"]["closed_loop_poles"] = _NA_POLES
+    return out
 
 
 def _coefficients(d, plant) -> dict:
@@ -117,20 +160,33 @@ def _coefficients(d, plant) -> dict:
     return {"dob": out}
 
 
-def _fig_shaping(d, plant, ts):
-    from designer.report.figures import bode_axes, to_block
+def _plant_on_grid(plant, ts, f_lo, n_log, extra_poles=(), per_pole=25):
+    """``(f, G_p(f), label)``: the model on a resonance grid, or FRD data on its measured points."""
     from designer.synthesis._freq import resonance_grid, ss_freqresp
-    from designer.synthesis.shaping import Notch, shaping_filter
+    from designer.synthesis.shaping import frd_grid
 
     nyq = 0.5 / ts
-    f = resonance_grid(100.0, nyq * (1 - 1e-5), 1500, plant.discrete.ss.poles(), ts, 25)
-    gp = ss_freqresp(plant.discrete.ss, f)
+    if not plant.has_model:
+        f = frd_grid(plant.frd, f_lo, nyq, ts)
+        return f, plant.discrete_freqresp(f), "plant G_p (measured FRD)"
+    poles = plant.discrete.ss.poles()
+    if len(extra_poles):
+        poles = np.concatenate([poles, extra_poles])
+    f = resonance_grid(f_lo, nyq * (1 - 1e-5), n_log, poles, ts, per_pole)
+    return f, ss_freqresp(plant.discrete.ss, f), "plant G_p"
+
+
+def _fig_shaping(d, plant, ts):
+    from designer.report.figures import bode_axes, to_block
+    from designer.synthesis.shaping import Notch, shaping_filter
+
+    f, gp, gp_label = _plant_on_grid(plant, ts, 100.0, 1500)
     gs = d.shaping.gs.freqresp(f)
     g0 = shaping_filter(tuple(Notch(n.f_hz, n.zeta, max(d.shaping.fit.x_init, n.zeta)) for n in d.shaping.notches),
                         ts)[1].freqresp(f)
     gn = d.shaped.nominal.freqresp(f)
     fig, am, ap = bode_axes(5.4)
-    for h, lab, sty in ((gp, "plant G_p", "-"), (gn, "nominal G_n", ":"), (gp * gs, "optimally shaped G_s G_p", "-"),
+    for h, lab, sty in ((gp, gp_label, "-"), (gn, "nominal G_n", ":"), (gp * gs, "optimally shaped G_s G_p", "-"),
                         (gp * g0, f"initial guess (x = {d.shaping.fit.x_init:g})", "--")):
         am.plot(f, 20 * np.log10(np.abs(h)), sty, lw=1, label=lab)
     band = d.shaping.f_hz
@@ -149,7 +205,10 @@ def _fig_shaping(d, plant, ts):
 def _fig_filter(d, ts):
     from designer.report.figures import bode_axes, to_block
 
-    f = np.geomspace(100.0, 0.5 / ts * (1 - 1e-5), 3000)
+    from designer.synthesis._freq import resonance_grid
+
+    # log grid plus points across every lightly damped zero of G_s (the mode dampings zeta_i)
+    f = resonance_grid(100.0, 0.5 / ts * (1 - 1e-5), 800, d.shaping.gs.zeros, ts, 25)
     fig, am, ap = bode_axes()
     for h, lab, sty in ((d.shaping.gs_continuous.freqresp(f), "G_s(s)", "--"), (d.shaping.gs.freqresp(f),
                                                                                   "G_s(z), matched", "-")):
@@ -160,48 +219,85 @@ def _fig_filter(d, ts):
                     + ", ".join(f"{n.f_hz:g} Hz (x = {n.x:.3f})" for n in d.shaping.notches) + ".")
 
 
-def _fig_q(d, plant, cases, ts, dob_spec):
-    from designer.report.figures import figure, to_block
-    from designer.synthesis._freq import resonance_grid, ss_freqresp
+def _log_bins(f, f_lo: float, f_hi: float, n_bins: int) -> np.ndarray:
+    """Index of the log-frequency bin of every point (-1 outside ``[f_lo, f_hi]``)."""
+    k = np.floor(np.log(np.asarray(f) / f_lo) / np.log(f_hi / f_lo) * n_bins).astype(int)
+    k[(np.asarray(f) < f_lo) | (np.asarray(f) > f_hi)] = -1
+    return np.minimum(k, n_bins - 1)
 
-    nyq = 0.5 / ts
-    poles = np.concatenate([p.ss.poles() for _, p in cases] + [d.shaping.gs.poles])
-    f = resonance_grid(10.0, nyq * (1 - 1e-5), 2000, poles, ts, 15)
-    fig, ax = figure(1, 2, width_in=10.0, height_in=4.2, sharey=True)
-    panels = ((ax[0, 0], None, d.standard.nominal, d.q_standard, d.q_standard_robust, "standard DOB (Fig. 3.8)"),
-              (ax[0, 1], d.shaping.gs, d.shaped.nominal, d.q_shaped, d.q_robust, "shaped DOB (Fig. 3.12)"))
+
+def _bin_extremes(f, y, f_lo: float, f_hi: float, n_bins: int, keep_max: bool = True):
+    """Points to draw: per log-frequency bin the minimum of ``y`` (and the maximum), in frequency order.
+
+    Every drawn point is a computed point; a peak of ``|Delta|`` (minimum of ``1/|Delta|``) is never
+    dropped, so the plotted bound is the computed one at the resolution of the figure.
+    """
+    f, y = np.asarray(f), np.asarray(y)
+    k = _log_bins(f, f_lo, f_hi, n_bins)
+    ok = k >= 0
+    f, y, k = f[ok], y[ok], k[ok]
+    pick = []
+    for sel_y in ((y, -y) if keep_max else (y,)):
+        order = np.lexsort((sel_y, k))  # by bin, then by y ascending
+        first = np.ones(order.size, bool)
+        first[1:] = k[order][1:] != k[order][:-1]
+        pick.append(order[first])
+    idx = np.unique(np.concatenate(pick))
+    idx = idx[np.argsort(f[idx], kind="stable")]
+    return f[idx], y[idx]
+
+
+def _fig_q(d, plant, ts, dob_spec, parts_standard, parts_shaped, n_bins: int = 2400):
+    """Fig. 3.8 / 3.12 analogue drawn from the verification data of the Q-cutoff designs (no new evaluation).
+
+    ``parts_*`` are ``((f_hz, |Delta|), ...)`` per plant, nominal first, on each plant's verification grid
+    (10x denser than the design grid, every resonance resolved). The plant-set line is the smallest
+    ``1/|Delta|`` over all plants in each of ``n_bins`` log-frequency bins.
+    """
+    from designer.report.figures import figure, to_block
     from designer.synthesis.dob import q_filter
 
-    for a, gs, nom, qn, qr, title in panels:
-        hs = gs.freqresp(f) if gs is not None else 1.0
-        gn = nom.freqresp(f)
-        inv = [1 / np.abs(ss_freqresp(p.ss, f) * hs / gn - 1) for _, p in cases]
-        a.semilogx(f, 20 * np.log10(inv[0]), lw=0.9, color="tab:blue", label="1/|Delta| nominal")
-        if len(inv) > 1:
-            a.semilogx(f, 20 * np.log10(np.min(inv, axis=0)), lw=0.7, color="tab:cyan",
-                       label=f"min over {len(inv)} plants of 1/|Delta|")
-        a.semilogx(f, 20 * np.log10(np.abs(q_filter(qn.f_c_hz, ts, dob_spec.q_family).freqresp(f))), lw=1.4,
+    nyq = 0.5 / ts
+    f_lo, f_hi = 10.0, nyq
+    fq = np.geomspace(f_lo, nyq * (1 - 1e-5), 1200)
+    fig, ax = figure(1, 2, width_in=10.0, height_in=4.2, sharey=True)
+    panels = ((ax[0, 0], parts_standard, d.q_standard, d.q_standard_robust, "standard DOB (Fig. 3.8)"),
+              (ax[0, 1], parts_shaped, d.q_shaped, d.q_robust, "shaped DOB (Fig. 3.12)"))
+    frd = d.basis == "frd"
+    for a, parts, qn, qr, title in panels:
+        with np.errstate(divide="ignore"):
+            f0, y0 = _bin_extremes(parts[0][0], 20 * np.log10(1 / parts[0][1]), f_lo, f_hi, n_bins)
+        a.semilogx(f0, y0, lw=0.9, color="tab:blue", label="1/|Delta| measured FRD" if frd else "1/|Delta| nominal")
+        if len(parts) > 1:
+            fa = np.concatenate([p[0] for p in parts])
+            with np.errstate(divide="ignore"):
+                ya = 20 * np.log10(1 / np.concatenate([p[1] for p in parts]))
+            f1, y1 = _bin_extremes(fa, ya, f_lo, f_hi, n_bins, keep_max=False)
+            a.semilogx(f1, y1, lw=0.7, color="tab:cyan", label=f"min over {len(parts)} plants of 1/|Delta|")
+        a.semilogx(fq, 20 * np.log10(np.abs(q_filter(qn.f_c_hz, ts, dob_spec.q_family).freqresp(fq))), lw=1.4,
                    color="tab:red", label=f"|Q|, f_c = {qn.f_c_hz:.0f} Hz (nominal)")
-        a.semilogx(f, 20 * np.log10(np.abs(q_filter(qr.f_c_hz, ts, dob_spec.q_family).freqresp(f))), "--", lw=1.2,
-                   color="tab:orange", label=f"|Q|, f_c = {qr.f_c_hz:.0f} Hz (robust)")
+        if qr is not None:
+            a.semilogx(fq, 20 * np.log10(np.abs(q_filter(qr.f_c_hz, ts, dob_spec.q_family).freqresp(fq))), "--",
+                       lw=1.2, color="tab:orange", label=f"|Q|, f_c = {qr.f_c_hz:.0f} Hz (robust)")
+        a.set_xlim(f_lo, nyq)
         a.set_ylim(-80, 40)
         a.set_title(title, fontsize=9)
         a.set_xlabel("frequency [Hz]")
         a.legend(fontsize=7, loc="lower left")
     ax[0, 0].set_ylabel("magnitude [dB]")
+    grids = "the measured FRD points" if frd else "the verification grids of the designs"
     return to_block(fig, "dob_q_bounds", f"Small-gain condition |Q| < 1/|Delta| (eq. 3.15, 3.20) for the standard "
                     f"DOB (left, report Fig. 3.8: 320 Hz) and the shaped DOB (right, Fig. 3.12: 2000 Hz); each Q is "
-                    f"the largest meeting |Q Delta| <= {1 - dob_spec.margin:g} on the grid.")
+                    f"the largest meeting |Q Delta| <= {1 - dob_spec.margin:g} on the grid. 1/|Delta| is drawn from "
+                    f"{grids} (lowest and highest value per "
+                    f"{100 * np.expm1(np.log(f_hi / f_lo) / n_bins):.2g} % frequency bin).")
 
 
 def _fig_loop(d, plant, ts, loop_spec, dob_spec):
     from designer.report.figures import figure, to_block
-    from designer.synthesis._freq import resonance_grid, ss_freqresp
     from designer.synthesis.pd_design import outer_plant
 
-    poles = np.concatenate([plant.discrete.ss.poles(), d.shaping.gs.poles])
-    f = resonance_grid(10.0, 0.5 / ts * (1 - 1e-5), 2000, poles, ts, 15)
-    gp = ss_freqresp(plant.discrete.ss, f)
+    f, gp, _ = _plant_on_grid(plant, ts, 10.0, 2000, d.shaping.gs.poles, 15)
     fig, ax = figure(3, 1, height_in=7.0, sharex=True)
     for c, col in ((d.shaped, "tab:red"), (d.standard, "tab:blue")):
         gs = c.shaping.to_zpk() if c.shaping is not None else None
@@ -222,23 +318,17 @@ def _fig_loop(d, plant, ts, loop_spec, dob_spec):
     ax[2, 0].set_xlabel("frequency [Hz]")
     ax[0, 0].legend(fontsize=8)
     return to_block(fig, "dob_loop", "Loop gain L = G_PD P of the full loop (plant, shaping filter or notches, DOB, "
-                    "PD; Fig. 3.16) and sensitivity 1/(1 + L), nominal plant; dashed: the |S| limit.")
+                    "PD; Fig. 3.16) and sensitivity 1/(1 + L), " + ("nominal plant" if plant.has_model else
+                                                                   "measured FRD points") +
+                    "; dashed: the |S| limit.")
 
 
-def run(ctx) -> StageOutput:
-    """Design the shaped DOB and the baseline for the plant of the ``plant`` stage."""
-    from designer.synthesis.dob_design import design_dob
-
-    prob = ctx.problem
-    plant = ctx.data("plant")
-    sspec, dspec, lspec = prob.section("shaping"), prob.section("dob"), prob.section("loop")
-    d = design_dob(plant, sspec, dspec, lspec)
-    ts = plant.ts_s
-    cases = plant.case_models() or [(plant.name, plant.discrete)]
+def _text_model(d, plant, sspec, dspec, lspec) -> str:
+    """The section's text for a model-based design."""
     sh = d.shaping
     lc, ls = d.loop_shaped, d.loop_standard
     ou = plant.output_unit
-    blocks = [Text(
+    return (
         f"Shaping filter (eq. 3.22): {len(sh.notches)} notches at the plant modes "
         f"{', '.join(f'{n.f_hz:g} Hz' for n in sh.notches)} ({sh.selection} selection"
         + (f": every mode in the band whose peak rises at least {sspec.dominance_db:g} dB above K0/s^2"
@@ -268,39 +358,141 @@ def run(ctx) -> StageOutput:
         f"{lc.n_stable}/{lc.n_total} plants, standard-DOB baseline (same PD, notches after it; footnote 6) "
         f"{ls.n_stable}/{ls.n_total}."
         + "".join(f"\n\nUnstable ({c.label}): " + "; ".join(x.why() for x in c.unstable)
-                  for c in (lc, ls) if c.unstable))]
+                  for c in (lc, ls) if c.unstable))
+
+
+def _text_frd(d, plant, sspec, dspec, lspec) -> str:
+    """The section's text for a design from FRD data alone: what is data-based, what needs a model."""
+    sh = d.shaping
+    lc, ls = d.loop_shaped, d.loop_standard
+    ou = plant.output_unit
+    frd = plant.frd
+    fr, fm = d.small_gain_data["shaped, data"][0][0], sh.f_hz
+    a, b = lc.cases[0], ls.cases[0]
+    ident = ", ".join(f"{m.f_hz:.1f} Hz (zeta {m.zeta:.4f}, mode peak {m.dominance_db:.1f} dB)" for m in sh.identified)
+    weights = ("each weighted by the frequency interval it stands for" if sspec.frd_fit_weights == "interval"
+               else "with equal weights")
+    return (
+        f"No plant model: the plant is the measured frequency response '{frd.name}' ({frd.f_hz.size} points, "
+        f"{frd.f_hz[0]:g}-{frd.f_hz[-1]:g} Hz, {'sampled system' if frd.ts_s is not None else 'continuous'}). "
+        f"Every design step uses the data on its own measured frequencies ({fr.size} points up to Nyquist): between "
+        f"points the data could only be interpolated linearly in log-magnitude and phase, which flattens lightly "
+        f"damped peaks, so nothing is designed or verified between them; the one exception is the PD gain "
+        f"normalisation |L(f_x)| = 1 at trial crossovers (interpolated, far from any resonance)."
+        f"\n\nModes identified from the data (local z-domain fit of one pole over a smooth background to "
+        f"G_p w^2/K0 around each peak; designer.synthesis.frd_modes): {ident}. Notched ({sh.selection}): "
+        f"{', '.join(f'{n.f_hz:.1f} Hz' for n in sh.notches)}, every identified mode whose peak rises at least "
+        f"{sspec.dominance_db:g} dB above K0/s^2, with the identified damping as zeta_i. Coefficients x_i by eq. "
+        f"3.25-3.26 on the {fm.size} measured points in [{fm[0]:g}, {fm[-1]:g}] Hz, {weights}, with the "
+        f"{sh.response} magnitudes of the data and of G_n, by IPOPT ({sh.fit.status}, {sh.fit.iterations} "
+        f"iterations, residual {sh.fit.residual_rms_db:.3f} dB rms; grid search best "
+        f"{np.sqrt(sh.fit.grid.best_objective):.4f} dB rms)."
+        f"\n\nPhase matching (eq. 3.27) on the measured points in [{d.delay.band_hz[0]:g}, {d.delay.band_hz[1]:g}] "
+        f"Hz: m = {d.delay.delay_added} added steps for the shaped DOB, m = {d.delay_standard.delay_added} for the "
+        f"standard DOB."
+        f"\n\nQ cutoffs (eq. 3.15, 3.20, margin {dspec.margin:g}) with Delta from the data on the {fr.size} measured "
+        f"points, which are also the verification grid (there are no denser data): standard DOB "
+        f"{d.q_standard.f_c_hz:.1f} Hz (binds at {d.q_standard.binding_f_hz:.0f} Hz), shaped DOB "
+        f"{d.q_shaped.f_c_hz:.1f} Hz (binds at {d.q_shaped.binding_f_hz:.0f} Hz). No robust cutoffs: one measured "
+        f"plant, no perturbed set. {d.zero_check.note}."
+        f"\n\nPD loop, margins on the measured points: crossover {d.pd.crossover_hz:.1f} Hz, phase margin "
+        f"{d.pd.margins.phase_margin_deg:.1f} deg, gain margin {d.pd.margins.gain_margin_db:.1f} dB, |S| peak "
+        f"{d.pd.margins.sensitivity_peak_db:.2f} dB (limits {lspec.phase_margin_min_deg:g} deg, "
+        f"{lspec.gain_margin_min_db:g} dB, {lspec.sensitivity_peak_max_db:g} dB); Kp = {d.pd.kp:.6g} "
+        f"{plant.input_unit}/{ou}, Kd = {d.pd.kd_s:.6g} {plant.input_unit} s/{ou}. Search: {d.pd.method}."
+        f"\n\nStability, from the data (no closed-loop poles without a model). (1) Inner DOB loop: the small-gain "
+        f"condition |Q Delta| < 1 (eq. 3.20) holds on every measured point, peak {a.small_gain_peak:.4f} at "
+        f"{a.small_gain_f_hz:.0f} Hz (shaped), {b.small_gain_peak:.4f} at {b.small_gain_f_hz:.0f} Hz (standard). "
+        f"(2) Whole loop: Nyquist count of the closed-loop poles outside the unit circle from the measured loop "
+        f"(designer.synthesis.nyquist; the plant's double pole at z = 1 handled by the indentation argument): "
+        f"shaped {a.nyquist.note()}; standard {b.nyquist.note()}. Assumptions: A1, the plant's only poles on or "
+        f"outside the unit circle are the rigid-body double pole at z = 1 (prior knowledge of the actuator, not "
+        f"in the data); A2, A3 as quoted at the two ends of the measured band. Verdict: shaped "
+        f"{'stable' if a.stable else 'NOT certified stable'}, standard {'stable' if b.stable else 'NOT certified stable'}."
+        f"\n\nNot certified without a model: closed-loop pole locations and radii, robustness to plant variation "
+        f"(no perturbed set), the response between measured points and outside the band beyond A2/A3, and every "
+        f"time-domain result (simulation, ZPET of the full loop, ILC): the later stages refuse FRD-only plants."
+    )
+
+
+def run(ctx) -> StageOutput:
+    """Design the shaped DOB and the baseline for the plant of the ``plant`` stage."""
+    from designer.synthesis.dob_design import design_dob
+
+    prob = ctx.problem
+    plant = ctx.data("plant")
+    sspec, dspec, lspec = prob.section("shaping"), prob.section("dob"), prob.section("loop")
+    d = design_dob(plant, sspec, dspec, lspec)
+    ts = plant.ts_s
+    sh = d.shaping
+    lc, ls = d.loop_shaped, d.loop_standard
+    frd = d.basis == "frd"
+    blocks = [Text(_text_frd(d, plant, sspec, dspec, lspec) if d.basis == "frd" else
+                   _text_model(d, plant, sspec, dspec, lspec))]
     rep = {f: x for f, x in zip(_REPORT_MODES_HZ, _REPORT_X)}
+    if frd:
+        blocks.append(Table(("mode", "f [Hz] (fit)", "zeta (fit)", "peak at [Hz]", "peak over K0/w^2 [dB]",
+                             "mode peak [dB]", "zeta (half-power)", "fit points", "fit residual", "notched"),
+                            tuple((i + 1, m.f_hz, m.zeta, m.peak_f_hz, m.peak_db, m.dominance_db,
+                                   m.zeta_half_power if np.isfinite(m.zeta_half_power) else "-", m.fit_points,
+                                   m.fit_residual, any(abs(n.f_hz - m.f_hz) < 1e-9 for n in sh.notches))
+                                  for i, m in enumerate(sh.identified)),
+                            "Resonances identified from the measured FRD (local one-pole fit; half-power damping "
+                            "as a cross-check where the peak rises 6 dB above its surroundings)"))
+    repx = {n.f_hz: next((x for fr, x in rep.items() if abs(fr - n.f_hz) <= 0.01 * fr), "-") for n in sh.notches}
     blocks.append(Table(("notch", "f [Hz]", "zeta", "peak over K0/s^2 [dB]", "x (this run)", "x (report)"),
-                        tuple((i + 1, n.f_hz, n.zeta, dom, n.x, rep.get(n.f_hz, "-")) for i, (n, dom) in
-                              enumerate(zip(sh.notches, sh.dominance_db))), "Notch filters of the shaping filter"))
-    qs = (d.q_standard, d.q_shaped, d.q_robust, d.q_standard_robust)
+                        tuple((i + 1, n.f_hz, n.zeta, dom, n.x, repx[n.f_hz] if frd else rep.get(n.f_hz, "-"))
+                              for i, (n, dom) in enumerate(zip(sh.notches, sh.dominance_db))),
+                        "Notch filters of the shaping filter"))
+    qs = tuple(q for q in (d.q_standard, d.q_shaped, d.q_robust, d.q_standard_robust) if q is not None)
     blocks.append(Table(("design", "plants", "f_c [Hz]", "closed form [Hz]", "scan [Hz]", "binds at [Hz]",
-                         "IPOPT iterations", "peak |Q Delta| (design grid)", "peak |Q Delta| (10x grid)"),
+                         "IPOPT iterations", "peak |Q Delta| (design grid)",
+                         "peak |Q Delta| (measured grid)" if frd else "peak |Q Delta| (10x grid)"),
                         tuple((q.label, q.n_plants, q.f_c_hz, q.exact_f_c_hz, q.scan_f_c_hz, q.binding_f_hz,
                                q.iterations, q.design_peak, q.verify_peak) for q in qs),
-                        "Largest Q cutoffs under the small-gain bound"))
+                        "Largest Q cutoffs under the small-gain bound" + (" (from the measured FRD; no robust "
+                                                                          "cutoffs without a plant set)" if frd
+                                                                          else "")))
     blocks.append(Table(("m added", "rms phase error, shaped [deg]", "rms phase error, standard [deg]"),
                         tuple((m, a, b) for m, (a, b) in enumerate(zip(d.delay.rms_phase_error_deg,
                                                                        d.delay_standard.rms_phase_error_deg))),
                         f"Phase matching up to {d.delay.band_hz[1]:g} Hz (eq. 3.27)"))
     blocks.append(_fig_shaping(d, plant, ts))
     blocks.append(_fig_filter(d, ts))
-    blocks.append(_fig_q(d, plant, cases, ts, dspec))
+    sg_keys = ("standard, data", "shaped, data") if frd else (d.q_standard_robust.label, d.q_robust.label)
+    blocks.append(_fig_q(d, plant, ts, dspec, d.small_gain_data[sg_keys[0]], d.small_gain_data[sg_keys[1]]))
     blocks.append(_fig_loop(d, plant, ts, lspec, dspec))
-    blocks.append(Table(("case", "shaped: pole radius", "stable", "crossover [Hz]", "PM [deg]", "GM [dB]",
-                         "|S| peak [dB]", "|Q Delta| peak", "standard: pole radius", "stable", "PM [deg]"),
-                        tuple((a.case_id, f"{a.max_pole_radius:.7f}", a.stable, a.margins.crossover_hz,
-                               a.margins.phase_margin_deg, a.margins.gain_margin_db, a.margins.sensitivity_peak_db,
-                               a.small_gain_peak, f"{b.max_pole_radius:.7f}", b.stable, b.margins.phase_margin_deg)
-                              for a, b in zip(lc.cases, ls.cases)),
-                        "Closed loop per plant case (poles of closed_loop(plant, controller); margins of L)"))
+    if frd:
+        blocks.append(Table(("controller", "data", "Nyquist: unstable poles Z", "phase rise of F [deg]",
+                             "A2: delta allowed / at first point", "A3: gain of G_s G_p allowed / at last point",
+                             "largest phase step [deg]", "stable (data)", "crossover [Hz]", "PM [deg]", "GM [dB]",
+                             "|S| peak [dB]", "|Q Delta| peak", "closed-loop poles"),
+                            tuple((c.label, a.case_id, a.nyquist.unstable_poles, a.nyquist.phase_change_deg,
+                                   f"{a.nyquist.delta_allowed:.3g} / {a.nyquist.delta_measured:.3g}",
+                                   f"{a.nyquist.gain_allowed:.3g} / {a.nyquist.gain_measured:.3g}",
+                                   a.nyquist.max_phase_step_deg, a.stable, a.margins.crossover_hz,
+                                   a.margins.phase_margin_deg, a.margins.gain_margin_db, a.margins.sensitivity_peak_db,
+                                   a.small_gain_peak, _NA_POLES)
+                                  for c in (lc, ls) for a in c.cases),
+                            "Closed loop from the measured data: Nyquist count (designer.synthesis.nyquist) and the "
+                            "margins of L on the measured points"))
+    else:
+        blocks.append(Table(("case", "shaped: pole radius", "stable", "crossover [Hz]", "PM [deg]", "GM [dB]",
+                             "|S| peak [dB]", "|Q Delta| peak", "standard: pole radius", "stable", "PM [deg]"),
+                            tuple((a.case_id, f"{a.max_pole_radius:.7f}", a.stable, a.margins.crossover_hz,
+                                   a.margins.phase_margin_deg, a.margins.gain_margin_db, a.margins.sensitivity_peak_db,
+                                   a.small_gain_peak, f"{b.max_pole_radius:.7f}", b.stable, b.margins.phase_margin_deg)
+                                  for a, b in zip(lc.cases, ls.cases)),
+                            "Closed loop per plant case (poles of closed_loop(plant, controller); margins of L)"))
     certs = _certificates(d, dspec, lspec)
     published = _published(d, plant)
+    rob = (f"robust {d.q_robust.f_c_hz:.0f} Hz" if d.q_robust is not None else "robust n/a (FRD only)")
     head = [f"dob: notches x = {[round(x, 3) for x in sh.x]}, m = {d.delay.delay_added}; Q cutoff standard "
-            f"{d.q_standard.f_c_hz:.0f} Hz, shaped {d.q_shaped.f_c_hz:.0f} Hz, robust {d.q_robust.f_c_hz:.0f} Hz",
+            f"{d.q_standard.f_c_hz:.0f} Hz, shaped {d.q_shaped.f_c_hz:.0f} Hz, {rob}",
             f"dob: PD crossover {d.pd.crossover_hz:.0f} Hz, PM {d.pd.margins.phase_margin_deg:.1f} deg; stable "
-            f"{lc.n_stable}/{lc.n_total} (shaped), {ls.n_stable}/{ls.n_total} (standard)"]
-    return StageOutput(summary=_summary(d, plant), coefficients=_coefficients(d, plant),
+            f"{lc.n_stable}/{lc.n_total} (shaped), {ls.n_stable}/{ls.n_total} (standard)"
+            + (" by the Nyquist count on the measured data" if frd else "")]
+    return StageOutput(summary=_summary(d, plant, sspec), coefficients=_coefficients(d, plant),
                        section=ReportSection(TITLE, tuple(blocks)), certificates=certs, headline=head,
                        published=published, data=d)
 
@@ -316,8 +508,12 @@ def _certificates(d, dspec, lspec) -> list:
         Certificate("notch fit: KKT residual (bound-projected, relative)", fit.kkt_residual < 1e-6,
                     f"{fit.kkt_residual:.2e}", "< 1e-6"),
     ]
+    frd = d.basis == "frd"
+    grid = "measured grid (FRD: no denser data)" if frd else f"{dspec.verify_factor}x grid"
     for q in (d.q_standard, d.q_shaped, d.q_robust, d.q_standard_robust):
-        certs.append(Certificate(f"Q cutoff {q.label}: small-gain bound on the {dspec.verify_factor}x grid",
+        if q is None:
+            continue
+        certs.append(Certificate(f"Q cutoff {q.label}: small-gain bound on the {grid}",
                                  q.verified, f"max |Q Delta| = {q.verify_peak:.4f} at {q.verify_peak_f_hz:.0f} Hz",
                                  f"< 1 (designed <= {1 - q.margin:g})", f"{q.verify_points} points, {q.n_plants} plant(s)"))
         certs.append(Certificate(f"Q cutoff {q.label}: IPOPT = closed form, within the dense scan", q.agrees,
@@ -334,6 +530,14 @@ def _certificates(d, dspec, lspec) -> list:
                              f"{m.sensitivity_peak_db:.2f} dB", f">= {lspec.phase_margin_min_deg:g} deg, >= "
                              f"{lspec.gain_margin_min_db:g} dB, <= {lspec.sensitivity_peak_max_db:g} dB"))
     for lc in (d.loop_shaped, d.loop_standard):
+        if frd:
+            c = lc.cases[0]
+            certs.append(Certificate(f"{lc.label} loop: no closed-loop pole outside the unit circle, Nyquist count on "
+                                     f"the measured data", c.stable, c.nyquist.note(),
+                                     "Z = 0, A2/A3 met at the band edges, phase steps < 90 deg",
+                                     "assumes A1: the plant's only poles on or outside the unit circle are the "
+                                     "rigid-body double pole at z = 1; closed-loop poles need a model"))
+            continue
         certs.append(Certificate(f"{lc.label} loop: closed-loop poles inside the unit circle, every plant",
                                  lc.n_stable == lc.n_total, f"{lc.n_stable}/{lc.n_total} stable; max radius "
                                  f"{max(c.max_pole_radius for c in lc.cases):.7f}", "all < 1",
@@ -344,11 +548,17 @@ def _certificates(d, dspec, lspec) -> list:
 def _published(d, plant) -> list:
     sh = d.shaping
     src = "" if plant.name.startswith("nss_v1") else f" (the report's values are for NSS Ver.1; this plant: {plant.name})"
-    xmap = {n.f_hz: n.x for n in sh.notches}
+    if d.basis == "frd":
+        src += " (designed from the measured FRD alone)"
+        # identified centres are estimates: match the report's modes within 1 %
+        xmap = {next((fr for fr in _REPORT_MODES_HZ if abs(fr - n.f_hz) <= 0.01 * fr), n.f_hz): n.x
+                for n in sh.notches}
+    else:
+        xmap = {n.f_hz: n.x for n in sh.notches}
     if all(f in xmap for f in _REPORT_MODES_HZ):
         x_run = [round(xmap[f], 3) for f in _REPORT_MODES_HZ]
-        extra = [n for n in sh.notches if n.f_hz not in _REPORT_MODES_HZ]
-        why = ("notch coefficients at 4.1, 8.2, 12.3 kHz; eq. 3.25 with continuous magnitudes on the stated grid. "
+        extra = [n for n in sh.notches if not any(abs(fr - n.f_hz) <= 0.01 * fr for fr in _REPORT_MODES_HZ)]
+        why = (f"notch coefficients at 4.1, 8.2, 12.3 kHz; eq. 3.25 with {sh.response} magnitudes on the stated grid. "
                "The report does not give its grid or weighting, and the fit is sensitive to both (the lightly damped "
                "5 kHz mode makes the target spiky)")
         if extra:
