@@ -22,6 +22,7 @@ STAGES: dict[str, str] = {
     "spiral": "designer.pipeline.stages.spiral",
     "ilc": "designer.pipeline.stages.ilc",
     "robust_ilc": "designer.pipeline.stages.robust_ilc",
+    "noilc_compare": "designer.pipeline.stages.noilc_compare",
     "campaign": "designer.pipeline.stages.campaign",
     "export": "designer.pipeline.stages.export",  # keep last: it exports the filters of every earlier stage
 }

@@ -58,15 +58,17 @@ SECTIONS: dict[str, str] = {
     "ilc": "designer.synthesis.ilc:IlcSpec",
     "noilc": "designer.synthesis.noilc.spec:NoilcSpec",
     "robust_ilc": "designer.pipeline.stages.robust_ilc:RobustIlcSpec",
+    "compare": "designer.pipeline.stages.noilc_compare:CompareSpec",
     "export": "designer.export.spec:ExportSpec",
     "campaign": "designer.campaign.spec:CampaignSpec",
 }
 
 #: Problem kinds and the stages they run by default (in order).
 KINDS: dict[str, tuple[str, ...]] = {
-    "spiral_study": ("plant", "dob", "trajectory", "disturbances", "spiral", "ilc", "robust_ilc", "export"),
+    "spiral_study": ("plant", "dob", "trajectory", "disturbances", "spiral", "ilc", "robust_ilc", "noilc_compare",
+                     "export"),
     "plant_study": ("plant", "dob", "export"),
-    "ilc_compare": ("plant", "dob", "trajectory", "disturbances", "export"),
+    "ilc_compare": ("plant", "dob", "trajectory", "disturbances", "spiral", "ilc", "noilc_compare", "export"),
     "campaign": ("plant", "dob", "trajectory", "disturbances", "campaign", "export"),
 }
 

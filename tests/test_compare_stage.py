@@ -1,0 +1,169 @@
+"""Stage ``noilc_compare`` on the main problem's loop, in a short form (3 trials; 2 on each perturbed plant).
+
+Checks: the summary keys ``compare.zpet_ilc.*``, ``compare.noilc.*``, ``compare.noilc_constrained.*``; the
+ZPET-ILC numbers are exactly those of the ilc stage (same driver arithmetic, same realisations); NOILC's error
+norm does not increase on the nominal model; the constrained law keeps the current within its limits in
+simulation with small KKT residuals; the numbers appear in the report; an infeasible constraint set is
+reported, not raised.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from designer.errors import InfeasibleDesignError, SpecError
+from designer.pipeline.context import RunContext
+from designer.pipeline.registry import STAGES, load_stage
+from designer.pipeline.runner import run_stages, write_outputs
+from designer.problem.load import load_problem
+from designer.problem.spec import KINDS
+
+ROOT = Path(__file__).resolve().parents[1]
+MAIN = ROOT / "problems" / "nss_spiral.toml"
+SHORT = ["ilc.trials=3", "ilc.noisy_trials=3", "compare.trials=3", "compare.noisy_trials=3",
+         "compare.final_trials=2", "compare.robust_trials=2"]
+
+
+@pytest.fixture(scope="module")
+def result():
+    prob = replace(load_problem(MAIN, SHORT), stages=("noilc_compare",))
+    return run_stages(prob)
+
+
+def _get(d, dotted):
+    for k in dotted.split("."):
+        d = d[k]
+    return d
+
+
+def test_registration_and_problem_files():
+    names = list(STAGES)
+    assert names.index("robust_ilc") < names.index("noilc_compare") < names.index("export")
+    if "campaign" in names:
+        assert names.index("noilc_compare") < names.index("campaign")
+    assert "noilc_compare" in KINDS["spiral_study"] and "noilc_compare" in KINDS["ilc_compare"]
+    full = load_problem(ROOT / "problems" / "nss_ilc_compare.toml")
+    assert full.kind == "ilc_compare" and "noilc_compare" in full.stages
+    c = full.section("compare")
+    assert c.trials >= 20 and c.robust_trials >= 5 and "noilc_constrained" in c.noisy_variants
+    main = load_problem(MAIN)
+    for t in ("plant", "shaping", "dob", "loop", "trajectory", "disturbances", "sampling"):
+        assert full.section(t) == main.section(t), t  # same plant / DOB settings as the main problem
+
+
+def test_spec_validation():
+    from designer.pipeline.stages.noilc_compare import CompareSpec
+
+    with pytest.raises(SpecError, match="did you mean 'noilc'"):
+        CompareSpec(variants=("noilcc",))
+    with pytest.raises(SpecError, match="final_trials"):
+        CompareSpec(noisy_trials=3, final_trials=5)
+    with pytest.raises(SpecError, match="needs a limit"):
+        load_problem(MAIN, ["compare.current_max_frac=0", "compare.current_step_max_frac=0"])
+    with pytest.raises(SpecError, match="constraint_signal"):
+        load_problem(MAIN, ['compare.constraint_signal="estimated"'])
+
+
+def test_summary_keys(result):
+    s = result.summary
+    for dotted in ("compare.zpet_ilc.deterministic.l2_tp", "compare.zpet_ilc.deterministic.final_l2_tp",
+                   "compare.zpet_ilc.deterministic.trials_to_within_band", "compare.zpet_ilc.noisy.final_l2_tp",
+                   "compare.zpet_ilc.noisy.noise_amplification", "compare.zpet_ilc.peak_current_a",
+                   "compare.zpet_ilc.max_current_step_a", "compare.zpet_ilc.update_cost.median_iterations",
+                   "compare.zpet_ilc.robust.v1-A1-k+0.final_l2_tp",
+                   "compare.noilc.deterministic.final_linf_tp", "compare.noilc.noisy.noise_amplification",
+                   "compare.noilc.robust.v1-E2-k+0.final_l2_tp", "compare.noilc.weights.change_weight",
+                   "compare.noilc_constrained.deterministic.final_l2_tp", "compare.noilc_constrained.limits.current_max_a",
+                   "compare.noilc_constrained.kkt_worst", "compare.noilc_constrained.peak_current_a",
+                   "compare.settings.reference_l2_tp"):
+        _get(s, dotted)
+    assert s["compare"]["zpet_ilc"]["robust"]["v1-B1-k+0"]["status"] == "unstable loop"
+    assert len(s["compare"]["settings"]["robust_cases"]) == 10
+    amp = s["compare"]["noilc"]["noisy"]["noise_amplification"]
+    assert amp == s["compare"]["noilc"]["noisy"]["final_l2_tp"] / s["compare"]["settings"]["reference_l2_tp"]
+
+
+def test_zpet_ilc_numbers_are_the_ilc_stage_numbers(result):
+    s = result.summary
+    det, noisy = s["compare"]["zpet_ilc"]["deterministic"], s["compare"]["zpet_ilc"]["noisy"]
+    assert det["l2_tp"] == s["ilc"]["deterministic"]["l2_tp"][:3]
+    assert det["linf_tp"] == s["ilc"]["deterministic"]["linf_tp"][:3]
+    assert noisy["l2_tp"] == s["ilc"]["noisy"]["l2_tp"][:3]  # realisation set 0 = the ilc stage's
+    # every law starts from the same input: the same first trial
+    for v in ("noilc", "noilc_constrained"):
+        assert s["compare"][v]["deterministic"]["l2_tp"][0] == det["l2_tp"][0]
+
+
+def test_noilc_error_norm_non_increasing_on_nominal_model(result):
+    s = result.summary["compare"]
+    for v in ("noilc", "noilc_constrained"):
+        l2 = np.array(s[v]["deterministic"]["l2_tp"])
+        assert np.all(np.diff(l2) <= 1e-9 * l2[0]), (v, l2)
+        assert l2[-1] < 0.2 * l2[0]
+    certs = {c.name: c for c in result.outputs["noilc_compare"].certificates}
+    assert certs["NOILC: deterministic error norm non-increasing on the nominal model"].passed
+
+
+def test_constrained_limits_respected_in_simulation(result):
+    s = result.summary["compare"]["noilc_constrained"]
+    lim = s["limits"]
+    runs = result.outputs["noilc_compare"].data["deterministic"]
+    r = runs["noilc_constrained"]
+    assert r.completed
+    assert lim["current_max_a"] == pytest.approx(0.9 * runs["noilc"].i_peak_a.max(), rel=1e-12)
+    assert r.i_peak_a[0] > lim["current_max_a"]  # trial 1 (ZPET input) exceeds: the limit binds
+    assert r.i_peak_a[1:].max() <= lim["current_max_a"] * (1 + 1e-6)
+    assert r.di_max_a[1:].max() <= lim["current_step_max_a"] * (1 + 1e-6)
+    assert s["kkt_worst"] <= 1e-6 and sum(s["n_active_last_update"].values()) > 0
+    certs = {c.name: c for c in result.outputs["noilc_compare"].certificates}
+    for name in ("constrained NOILC: KKT residuals of every returned update",
+                 "constrained NOILC: current limits respected in simulation (deterministic, learned trials)",
+                 "constrained NOILC: every nominal-plant update solved"):
+        assert certs[name].passed, certs[name]
+
+
+def test_numbers_in_report_and_summary_json(result, tmp_path):
+    out = write_outputs(result, tmp_path / "out")
+    s = json.loads((out / "summary.json").read_text())
+    md = (out / "report.md").read_text()
+    assert "## ZPET-ILC against norm-optimal ILC" in md
+    for v in ("zpet_ilc", "noilc", "noilc_constrained"):
+        final = s["compare"][v]["deterministic"]["final_l2_tp"]
+        assert f"{final:.4g}" in md, v
+    assert f"{s['compare']['noilc']['noisy']['noise_amplification']:.3g}" in md
+    for fig in ("compare_l2", "compare_current", "compare_robust"):
+        assert (out / "figures" / f"{fig}.png").is_file()
+    t = json.loads((out / "noilc_compare_timings.json").read_text())
+    assert t["noilc"]["updates"] == 4 and t["noilc"]["update_ms_median"] > 0
+
+
+def test_infeasible_constraint_set_is_reported(result, monkeypatch):
+    """An update that finds the spec's limits infeasible ends that run; the stage reports it and goes on."""
+    import designer.synthesis.noilc as noilc_pkg
+
+    real = noilc_pkg.noilc_law
+
+    class Infeasible:
+        def update(self, e_j, u_j, z_j=None):
+            raise InfeasibleDesignError("structured IPM: status PrimalInfeasible (test)")
+
+    def fake(loop, spec, n_samples, **kw):
+        return Infeasible() if spec.current_max_a is not None else real(loop, spec, n_samples, **kw)
+
+    monkeypatch.setattr(noilc_pkg, "noilc_law", fake)
+    prob = replace(result.problem, sections={**result.problem.sections,
+                                             "compare": replace(result.problem.section("compare"), noisy_trials=0,
+                                                                robust_trials=0, variants=("noilc_constrained",))})
+    ctx = RunContext(prob, results={k: v for k, v in result.outputs.items() if k != "noilc_compare"})
+    out = load_stage("noilc_compare").run(ctx)
+    c = out.summary["compare"]["noilc_constrained"]
+    assert c["status"] == "infeasible" and "PrimalInfeasible" in c["deterministic"]["message"]
+    assert c["deterministic"]["trials_completed"] == 1
+    certs = {x.name: x for x in out.certificates}
+    bad = certs["constrained NOILC: every nominal-plant update solved"]
+    assert not bad.passed and "PrimalInfeasible" in bad.note
