@@ -19,6 +19,7 @@ STAGES: dict[str, str] = {
     "dob": "designer.pipeline.stages.dob",
     "trajectory": "designer.pipeline.stages.trajectory",
     "disturbances": "designer.pipeline.stages.disturbances",
+    "dob_joint": "designer.pipeline.stages.dob_joint",
     "spiral": "designer.pipeline.stages.spiral",
     "ilc": "designer.pipeline.stages.ilc",
     "robust_ilc": "designer.pipeline.stages.robust_ilc",

@@ -52,6 +52,7 @@ SECTIONS: dict[str, str] = {
     "report": "designer.report.spec:ReportSpec",
     "shaping": "designer.synthesis.shaping:ShapingSpec",
     "dob": "designer.synthesis.q_cutoff:DobSpec",
+    "dob_joint": "designer.synthesis.structure_spec:DobJointSpec",
     "loop": "designer.synthesis.pd_design:LoopSpec",
     "zpet": "designer.synthesis.zpet:ZpetSpec",
     "spiral": "designer.pipeline.stages.spiral:SpiralSpec",

@@ -91,7 +91,7 @@ def render_html(result) -> str:
 
 
 def _md_table(header, rows) -> list[str]:
-    lines = ["| " + " | ".join(str(h) for h in header) + " |", "|" + "---|" * len(header)]
+    lines = ["| " + " | ".join(str(h).replace("|", "\\|") for h in header) + " |", "|" + "---|" * len(header)]
     for r in rows:
         lines.append("| " + " | ".join(_fmt(v).replace("|", "\\|") for v in r) + " |")
     return lines
