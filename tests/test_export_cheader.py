@@ -259,7 +259,7 @@ def _run_fixed(tmp_path, name: str, w: int, x_int: np.ndarray):
         f"#define N_SAMPLES {x_int.size}", f"#define SIG_BITS {w}", f"typedef {ctype} SIG_T;",
         f"#define STAGE stage_{fx}", f"#define SOS_NSTAGES {name.upper()}_NSTAGES",
         f"#define SOS_COEFFS {name}_{fx}", f"#define SOS_POSTSHIFT {name}_{fx}_postshift",
-        f"#define FIR_NTAPS ZPHASE_NTAPS", f"#define FIR_TAPS zphase_taps_{fx}",
+        "#define FIR_NTAPS ZPHASE_NTAPS", f"#define FIR_TAPS zphase_taps_{fx}",
         f"#define FIR_SHIFT ZPHASE_{fx.upper()}_SHIFT",
         f"static const {ctype} x_in[N_SAMPLES] = {{" + ", ".join(str(int(v)) for v in x_int) + "};", ""])
     out = _compile_run(tmp_path, header, _DF1_C, {"signal.h": sig_h})

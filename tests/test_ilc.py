@@ -10,8 +10,6 @@ from designer.cli import main
 from designer.pipeline.context import RunContext
 from designer.pipeline.registry import load_stage
 from designer.problem.load import load_problem
-from designer.simulation.engine import LoopSimulator
-from designer.simulation.loop import passthrough_controller
 from designer.simulation.trials import TrialSetup, run_ilc, theorem41_check
 from designer.synthesis.ilc import (convergence_certificate, lifted_convergence_norm, q_bandwidth_hz, q_ilc,
                                     q_ilc_response)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from designer.errors import SpecError
-from designer.lti._common import check_f_hz, check_same_ts, conjugate_closed, frozen_array, ts_label
+from designer.lti._common import check_f_hz, check_same_ts, conjugate_closed, ts_label
 
 __all__ = ["Zpk"]
 

@@ -34,6 +34,7 @@ from types import MappingProxyType
 import numpy as np
 
 from designer.errors import InfeasibleDesignError, SolverError, SpecError
+from designer.simulation.trials import simulate_trial
 
 __all__ = ["LawStep", "ZpetIlcLaw", "HoldInputLaw", "TrialRun", "run_trials", "trials_to_within",
            "current_step"]
@@ -286,30 +287,22 @@ def run_trials(setup, law, n_trials: int, *, rro_scale: float = 1.0, nonrepeatab
         raise SpecError("n_trials must be >= 1")
     sim = setup.sim if sim is None else sim
     yd = np.asarray(setup.y_d_track, float)
-    n = yd.size
     u = np.array(setup.u1_track, float)
     wm = setup.writing_mask
-    zero = np.zeros(n)
     l2, linf, wlinf, wstd, ipk, dimax = [], [], [], [], [], []
     wall, solve, iters, kkt, active, solvers = [], [], [], [], [], []
     first = last = i_last = None
     status, message = "ok", ""
     x0 = _initial_state(setup, sim, rro_scale)
     for j in range(n_trials):
-        dist = setup.trial_disturbance(trial_offset + j)
-        if nonrepeatable:
-            w, eta, nn = dist.w_a, dist.eta_track, dist.n_track
-        else:
-            w = eta = nn = zero
-        d = eta + rro_scale * dist.nu_track
-        res = sim.run(u, w, d, nn) if x0 is None else sim.run(u, w, d, nn, x0=x0)
-        e_true = yd - res.y_track - d
-        e_meas = yd - res.m_track
-        l2.append(float(np.sqrt(np.sum(e_true**2))))
-        linf.append(float(np.max(np.abs(e_true))))
+        ts = simulate_trial(sim, yd, u, setup.trial_disturbance(trial_offset + j), rro_scale, nonrepeatable, x0)
+        res, e_true, e_meas = ts.response, ts.e_true_tp, ts.e_meas_tp
+        a, b, c, dd = ts.norms(wm)
+        l2.append(a)
+        linf.append(b)
         if wm is not None:
-            wlinf.append(float(np.max(np.abs(e_true[wm]))))
-            wstd.append(float(np.std(e_true[wm])))
+            wlinf.append(c)
+            wstd.append(dd)
         ipk.append(float(np.max(np.abs(res.i_a))))
         dimax.append(float(np.max(np.abs(current_step(res.i_a)))))
         if j == 0:

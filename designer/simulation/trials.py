@@ -60,7 +60,8 @@ import numpy as np
 from designer.errors import SpecError
 from designer.lti.noncausal import Noncausal
 
-__all__ = ["TrialSetup", "IlcHistory", "run_ilc", "METHODS", "Theorem41Check", "theorem41_check"]
+__all__ = ["TrialSetup", "TrialSignals", "simulate_trial", "IlcHistory", "run_ilc", "METHODS", "Theorem41Check",
+           "theorem41_check"]
 
 METHODS = ("none", "plain", "averaging", "error_estimation", "disturbance_estimation")
 
@@ -141,6 +142,71 @@ class TrialSetup:
 
 
 @dataclass(frozen=True)
+class TrialSignals:
+    """One simulated trial: the response and both errors.
+
+    Parameters
+    ----------
+    response : LoopResponse
+        Simulator output.
+    d_track : numpy.ndarray
+        Output disturbance applied [track].
+    e_true_tp : numpy.ndarray
+        True error ``y_d - (y + d)`` [TP].
+    e_meas_tp : numpy.ndarray
+        Measured error ``y_d - m`` [TP] (what learning sees).
+    """
+
+    response: object
+    d_track: np.ndarray
+    e_true_tp: np.ndarray
+    e_meas_tp: np.ndarray
+
+    def norms(self, writing_mask=None) -> tuple[float, float, float | None, float | None]:
+        """``(l2, linf, writing linf, writing sigma)`` of the true error [TP] (module doc).
+
+        Parameters
+        ----------
+        writing_mask : numpy.ndarray of bool, optional
+            Writing-region samples (``None``: the last two are ``None``).
+        """
+        e = self.e_true_tp
+        wl = ws = None
+        if writing_mask is not None:
+            wl, ws = float(np.max(np.abs(e[writing_mask]))), float(np.std(e[writing_mask]))
+        return float(np.sqrt(np.sum(e**2))), float(np.max(np.abs(e))), wl, ws
+
+
+def simulate_trial(sim, y_d_track, u_track, dist, rro_scale: float = 1.0, nonrepeatable: bool = True,
+                   x0=None) -> TrialSignals:
+    """Simulate one trial with a disturbance realisation and measure both errors.
+
+    Parameters
+    ----------
+    sim : LoopSimulator
+        The loop.
+    y_d_track, u_track : numpy.ndarray
+        Reference and loop input [track].
+    dist : Disturbance
+        The trial's realisation.
+    rro_scale : float
+        Multiplies ``nu``.
+    nonrepeatable : bool
+        Include ``w``, ``eta``, ``n``.
+    x0 : tuple of numpy.ndarray, optional
+        Initial loop state (see :meth:`TrialSetup.initial_state`).
+    """
+    yd = np.asarray(y_d_track, float)
+    if nonrepeatable:
+        w, eta, nn = dist.w_a, dist.eta_track, dist.n_track
+    else:
+        w = eta = nn = np.zeros(yd.size)
+    d = eta + rro_scale * dist.nu_track
+    res = sim.run(u_track, w, d, nn, x0=x0)
+    return TrialSignals(res, d, yd - res.y_track - d, yd - res.m_track)
+
+
+@dataclass(frozen=True)
 class IlcHistory:
     """Per-trial norms and selected signals of one learning run.
 
@@ -216,20 +282,15 @@ def run_ilc(setup: TrialSetup, n_trials: int, method: Literal["none", "plain", "
     nu_hat = None
     wm = setup.writing_mask
     for j in range(n_trials):
-        dist = setup.trial_disturbance(j)
-        if nonrepeatable:
-            w, eta, nn = dist.w_a, dist.eta_track, dist.n_track
-        else:
-            w = eta = nn = np.zeros(n)
-        d = eta + rro_scale * dist.nu_track
-        res = setup.sim.run(u, w, d, nn, x0=setup.initial_state(rro_scale))
-        e_true = yd - res.y_track - d
-        e_meas = yd - res.m_track
-        l2.append(float(np.sqrt(np.sum(e_true**2))))
-        linf.append(float(np.max(np.abs(e_true))))
+        ts = simulate_trial(setup.sim, yd, u, setup.trial_disturbance(j), rro_scale, nonrepeatable,
+                            setup.initial_state(rro_scale))
+        res, e_true, e_meas = ts.response, ts.e_true_tp, ts.e_meas_tp
+        a, b, c, dd = ts.norms(wm)
+        l2.append(a)
+        linf.append(b)
         if wm is not None:
-            wlinf.append(float(np.max(np.abs(e_true[wm]))))
-            wstd.append(float(np.std(e_true[wm])))
+            wlinf.append(c)
+            wstd.append(dd)
         if j == 0:
             first = e_true
         if j < keep_stack:
