@@ -12,14 +12,20 @@ at Ts = 1/26400 s in series with four notch filters at 4.1, 5, 8.2 and
 ``(s^2 + 2 zeta_z w s + w^2) / (s^2 + 2 zeta_p w s + w^2)``; the benchmark's
 own notches run at Ts/2), on ``nss_v1("double_integrator").discretize(Ts).ss`` (or ``"mode90"``).
 
-Replace :func:`standin_loop` by the real loop once it is designed; the NOILC
-code only needs a stable discrete ``StateSpace`` with input ``r`` and outputs
-``y`` and ``i``.
+The REAL loop, the shaped DOB + PD loop of the main problem
+(``closed_loop(plant.discrete.ss, dob.shaped.ss())`` after the ``plant`` and
+``dob`` stages of ``problems/nss_spiral.toml``, 34 states with a double pole at
+``z = 0``), is :func:`real_loop`; :func:`loop_case` builds the same kind of
+case on either loop, and :func:`noisy_trial` the measured error and current
+of a trial with the NSS disturbance profile's force and sensor noise. The
+NOILC code only needs a stable discrete ``StateSpace`` with input ``r`` and
+outputs ``y`` and ``i``.
 """
 
 from __future__ import annotations
 
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
@@ -27,7 +33,8 @@ from designer.lti import StateSpace, Zpk, matched, series
 from designer.plants import NSS_TS_S, nss_v1
 from designer.simulation.loop import closed_loop
 
-__all__ = ["standin_controller", "standin_loop", "standin_reference", "standin_case", "NOTCH_F_HZ"]
+__all__ = ["standin_controller", "standin_loop", "standin_reference", "standin_case", "real_loop", "loop_case",
+           "noisy_trial", "NOTCH_F_HZ"]
 
 #: Notch centre frequencies [Hz] (the benchmark's notch set).
 NOTCH_F_HZ = (4100.0, 5000.0, 8200.0, 12300.0)
@@ -101,12 +108,26 @@ def standin_case(n_samples: int, change_weight: float = 1e-3, current_frac: floa
     dict
         ``model`` (TrialModel u=r -> y, i), ``spec`` (NoilcSpec with the
         limits), ``spec_free`` (same weights, no limits), ``y_d``, ``mask``
-        (writing region), ``u0``, ``e0``, ``z0`` (``{"i": ...}``), ``trajectory``.
+        (writing region), ``u0``, ``e0``, ``z0`` (``{"i": ...}``), ``trajectory``,
+        ``loop`` (the closed loop, inputs r, w, d, n).
+    """
+    return loop_case(n_samples, standin_loop(rigid_body), change_weight, current_frac, step_frac, band_frac)
+
+
+def loop_case(n_samples: int, loop, change_weight: float = 1e-3, current_frac: float = 0.98,
+              step_frac: float = 0.8, band_frac: float = 0.5):
+    """:func:`standin_case` on any closed loop of :func:`designer.simulation.loop.closed_loop`.
+
+    ``loop``: a ``StateSpace`` with inputs ``r, w, d, n`` and outputs ``y, m, i``,
+    or ``"standin"`` / ``"real"`` (:func:`standin_loop` / :func:`real_loop`).
+    A limit fraction of 0 leaves that limit out.
     """
     from designer.synthesis.noilc import NoilcSpec, RiccatiNoilc, TrialModel, noilc_problem
 
+    if isinstance(loop, str):
+        loop = standin_loop() if loop == "standin" else real_loop()
     tr = standin_reference(n_samples)
-    model = TrialModel.from_loop(standin_loop(rigid_body), n_samples, u="r", y="y", z=("i",))
+    model = TrialModel.from_loop(loop, n_samples, u="r", y="y", z=("i",))
     y_d = np.array(tr.pos_track)
     u0 = y_d.copy()
     out = model.simulate(u0)
@@ -116,8 +137,81 @@ def standin_case(n_samples: int, change_weight: float = 1e-3, current_frac: floa
     o1 = model.simulate(up.u_next)
     i1, e1 = o1["i"], y_d - o1["y"]
     spec = NoilcSpec(change_weight=change_weight,
-                     current_max_a=float(current_frac * np.abs(i1).max()),
-                     current_step_max_a=float(step_frac * np.abs(np.diff(i1, prepend=0.0)).max()),
-                     error_band_track=float(band_frac * np.abs(e1[tr.writing_mask]).max()))
+                     current_max_a=float(current_frac * np.abs(i1).max()) if current_frac else None,
+                     current_step_max_a=(float(step_frac * np.abs(np.diff(i1, prepend=0.0)).max())
+                                         if step_frac else None),
+                     error_band_track=float(band_frac * np.abs(e1[tr.writing_mask]).max()) if band_frac else None)
     return {"model": model, "spec": spec, "spec_free": free, "y_d": y_d, "mask": np.array(tr.writing_mask),
-            "u0": u0, "e0": e0, "z0": z0, "trajectory": tr}
+            "u0": u0, "e0": e0, "z0": z0, "trajectory": tr, "loop": loop}
+
+
+def real_loop(problem: str | Path | None = None, cache: str | Path | None = None):
+    """The REAL closed loop: shaped DOB + PD of the main problem on the NSS Ver.1 plant (inputs r, w, d, n).
+
+    Runs the ``plant`` and ``dob`` stages of ``problem`` (default
+    ``problems/nss_spiral.toml``, about 10 s) and returns
+    ``closed_loop(plant.discrete.ss, dob.shaped.ss())`` (34 states; a double
+    pole at ``z = 0`` from the DOB's delay states). With ``cache`` (an
+    ``.npz`` path) the loop is read from there if the file exists, and
+    written there otherwise.
+    """
+    from designer.lti import StateSpace
+
+    if cache is not None and Path(cache).exists():
+        z = np.load(cache, allow_pickle=False)
+        return StateSpace(z["a"], z["b"], z["c"], z["d"], float(z["ts_s"]), tuple(z["inputs"].tolist()),
+                          tuple(z["outputs"].tolist()), "real loop (cached)")
+    loop = _build_real_loop(str(problem or Path(__file__).resolve().parents[1] / "problems" / "nss_spiral.toml"))
+    if cache is not None:
+        np.savez(cache, a=loop.a, b=loop.b, c=loop.c, d=loop.d, ts_s=loop.ts_s,
+                 inputs=np.array(loop.input_names), outputs=np.array(loop.output_names))
+    return loop
+
+
+@lru_cache(maxsize=2)
+def _build_real_loop(problem: str):
+    from designer.pipeline.context import RunContext
+    from designer.pipeline.registry import load_stage
+    from designer.problem.load import load_problem
+
+    ctx = RunContext(load_problem(problem))
+    for name in ("plant", "dob"):
+        ctx.results[name] = load_stage(name).run(ctx)
+    return closed_loop(ctx.data("plant").discrete.ss, ctx.data("dob").shaped.ss())
+
+
+def noisy_trial(case, u, seed: int, force_sigma_a: float = 1e-4, sensor_sigma_track: float = 0.015):
+    """One trial with white force and sensor noise (the NSS profile's ``w`` and ``n``): the data of an update.
+
+    Parameters
+    ----------
+    case : dict
+        From :func:`loop_case` (uses ``loop`` and ``y_d``).
+    u : array_like (N,)
+        Learning input of the trial [track].
+    seed : int
+        Noise seed.
+    force_sigma_a, sensor_sigma_track : float
+        Noise levels (``problems/nss_spiral.toml``: 1e-4 A, 0.015 track).
+
+    Returns
+    -------
+    tuple
+        ``(e_meas, u, {"i": i})``: the measured error ``y_d - m`` [track], the
+        input and the current [A] of the trial, from rest.
+    """
+    loop = case["loop"]
+    u = np.asarray(u, float)
+    n = u.size
+    rng = np.random.default_rng(seed)
+    inputs = np.column_stack([u, force_sigma_a * rng.standard_normal(n), np.zeros(n),
+                              sensor_sigma_track * rng.standard_normal(n)])
+    a, b, c, d = loop.a, loop.b, loop.c, loop.d
+    x = np.zeros(a.shape[0])
+    out = np.empty((n, c.shape[0]))
+    for k in range(n):
+        out[k] = c @ x + d @ inputs[k]
+        x = a @ x + b @ inputs[k]
+    m = out[:, loop.output_names.index("m")]
+    i = out[:, loop.output_names.index("i")]
+    return case["y_d"] - m, u, {"i": i}

@@ -2,28 +2,45 @@
 
 Run from the repository root::
 
-    python -m benchmarks.noilc                      # N = 500, 2000, 8000, 26400
-    python -m benchmarks.noilc --sizes 500 2000 --dense-max 500 --json out.json
+    python -m benchmarks.noilc                      # both loops, N = 500, 2000, 8000, 26400
+    python -m benchmarks.noilc --loop real --sizes 500 2000 --dense-max 500 --json out.json
 
-Every (solver, N) runs in its own subprocess (so that its peak resident memory
-is its own and one solver's caches do not help another); numba kernels are
-compiled (or loaded from the cache) by an untimed warm-up update on the same
-data first. The case is :func:`benchmarks._standin.standin_case`: the STAND-IN
-PID + notch loop (25 states + 1 step state) on the NSS Ver.1 double
-integrator, a time-scaled spiral trial, limits on the current amplitude and
-step and an error band, each binding.
+Every (loop, solver, N) runs in its own subprocess (so that its peak resident
+memory is its own and one solver's caches do not help another); numba kernels
+are compiled (or loaded from the cache) by an untimed warm-up update on the
+same data first. Two loops (``--loop real|standin|both``, default both), each
+with the case of :func:`benchmarks._standin.loop_case`: a time-scaled spiral
+trial, limits on the current amplitude and step and an error band, each
+binding:
+
+* ``standin``: the STAND-IN PID + notch loop (25 states) on the NSS Ver.1
+  double integrator;
+* ``real``: the REAL loop of the main problem, shaped DOB + PD
+  (:func:`benchmarks._standin.real_loop`, 34 states, a double pole at z = 0),
+  built once by the parent (about 10 s) and handed to the children as a file.
 
 Columns: ``setup`` builds the law (Riccati gains, cvxpy canonicalisation,
 lifted matrices); ``update`` is one trial update (median of ``--repeat`` for
 the unconstrained laws); ``cold``/``warm`` are the constrained update without
-and with the previous trial's active set; ``dRSS`` is the growth of the
-child's peak resident set over its state after the imports; ``py-peak`` the
-tracemalloc peak of the timed part (numpy allocations; numba's own buffers are
-not traced). ``rel.diff`` compares the update ``du`` with the reference of the
-same N (dense numpy for the unconstrained laws, Clarabel + polish for the
-constrained ones, else the interior point). ``KKT`` is the worst relative
-KKT residual of the returned update (:class:`designer.synthesis.noilc.KktResiduals`).
-Children run with one BLAS thread.
+and with the previous trial's active set (noise-free trials); ``noisy`` are
+two updates of a fresh law with the comparison stage's limits (current
+amplitude and step, no error band: sensor noise in ``e_j`` cannot be learnt
+away), each after a trial with the NSS profile's force and sensor noise
+(:func:`benchmarks._standin.noisy_trial`; the first from ``u_0``, cold; the
+second warm): the data with which the stage's constrained updates used to
+fall back to ~15 interior-point iterations. ``structured-ipm`` and
+``dense-clarabel`` solve the very QPs (data) of ``structured-auto``. ``dRSS`` is the growth of the child's peak resident
+set over its state after the imports; ``py-peak`` the tracemalloc peak of the
+timed part (numpy allocations; numba's own buffers are not traced).
+``rel.diff`` compares every update ``du`` of the row (cold, warm, noisy) with
+the reference's update on the same data (dense numpy for the unconstrained
+laws, Clarabel + polish for the constrained ones, else the interior point),
+worst case. ``KKT`` is the worst relative KKT residual of the returned updates
+(:class:`designer.synthesis.noilc.KktResiduals`). Children run with one BLAS
+thread. ``states`` is the loop's order and that of the realisation the solvers
+work on (:func:`designer.synthesis.noilc.modal_form`: block Schur form, with
+the modes that the learning input does not excite or the outputs do not see
+dropped).
 
 Targets (brief, not tests): unconstrained update <= 50 ms and constrained
 update <= 2 s at N = 26 400 with a loop of order 20-40.
@@ -43,6 +60,8 @@ import tracemalloc
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `python benchmarks/noilc.py` as well as -m
 
 ROOT = Path(__file__).resolve().parents[1]
 SOLVERS = ("riccati", "dense-numpy", "structured-auto", "structured-ipm", "dense-clarabel")
@@ -67,18 +86,34 @@ def _next_trial(case, up):
     return case["y_d"] - out["y"], np.asarray(up.u_next), {"i": out["i"]}
 
 
-def child(solver: str, n: int, repeat: int, outdir: str) -> dict:
-    """Measure one solver at one N; saves ``du`` of trial 0 to ``outdir`` and returns the figures."""
-    from benchmarks._standin import standin_case
+def _case(loop: str, n: int, outdir: str):
+    from benchmarks._standin import loop_case, real_loop, standin_loop
+
+    lp = standin_loop() if loop == "standin" else real_loop(cache=os.path.join(outdir, "real_loop.npz"))
+    return loop_case(n, lp)
+
+
+def _realisation(prob) -> dict:
+    s = prob.sys
+    return {"form": s.form, "n_sys": int(s.n_states), "n_removed": int(getattr(s, "n_removed", 0)),
+            "max_block": int(np.diff(s.blocks).max()), "cond": float(s.cond),
+            "impulse_error": float(getattr(s, "impulse_error", float("nan")))}
+
+
+def child(loop: str, solver: str, n: int, repeat: int, outdir: str) -> dict:
+    """Measure one solver at one N on one loop; saves the updates ``du`` to ``outdir`` and returns the figures."""
+    from benchmarks._standin import noisy_trial
     from designer.synthesis.noilc import (DenseNoilc, RiccatiNoilc, StructuredNoilc, dense_direct_update,
                                           lifted_qp, noilc_problem)
 
-    case = standin_case(n)
+    case = _case(loop, n, outdir)
     e0, u0, z0 = case["e0"], case["u0"], case["z0"]
     rss0 = _rss_mb()
-    rec = {"solver": solver, "n": n, "n_states": int(case["model"].ss.n_states)}
+    rec = {"loop": loop, "solver": solver, "n": n, "n_states": int(case["model"].ss.n_states)}
+    dus = []
     if solver in ("riccati", "dense-numpy"):
         prob = noilc_problem(case["model"], case["spec_free"])
+        rec.update(_realisation(prob))
         if solver == "riccati":
             RiccatiNoilc(prob).update(e0, u0)  # warm-up (numba)
             law, rec["setup_s"], _ = _timed(lambda: RiccatiNoilc(prob))
@@ -94,34 +129,80 @@ def child(solver: str, n: int, repeat: int, outdir: str) -> dict:
             times.append(dt)
             peak = max(peak, pk)
         rec.update(update_s=float(np.median(times)), py_peak_mb=peak, kkt=up.kkt.worst)
-    elif solver.startswith("structured"):
-        prob = noilc_problem(case["model"], case["spec"], band_mask=case["mask"])
-        method = "auto" if solver.endswith("auto") else "ipm"
-        StructuredNoilc(prob, method=method).update(e0, u0, z0)  # warm-up (numba)
-        law, rec["setup_s"], _ = _timed(lambda: StructuredNoilc(prob, method=method))
-        up, rec["cold_s"], pk0 = _timed(lambda: law.update(e0, u0, z0))
-        rec.update(cold_how=f"{up.solver.split('-', 1)[1]} {up.iterations}", n_active=dict(up.kkt.n_active),
-                   kkt=up.kkt.worst)
-        e1, u1, z1 = _next_trial(case, up)
-        up1, rec["warm_s"], pk1 = _timed(lambda: law.update(e1, u1, z1))
-        rec.update(warm_how=f"{up1.solver.split('-', 1)[1]} {up1.iterations}", py_peak_mb=max(pk0, pk1),
-                   kkt=max(up.kkt.worst, up1.kkt.worst))
+        dus.append(up.du)
     else:
-        # DenseNoilc defaults: Clarabel gap/feasibility tolerances 1e-10, then the dense active-set polish.
+        from dataclasses import replace
+
         prob = noilc_problem(case["model"], case["spec"], band_mask=case["mask"])
-        law, rec["setup_s"], _ = _timed(lambda: DenseNoilc(prob, polish=True))
-        up, rec["cold_s"], rec["py_peak_mb"] = _timed(lambda: law.update(e0, u0, z0))
-        rec.update(cold_how=f"clarabel {up.iterations}{' +polish' if up.polished else ''}",
-                   n_active=dict(up.kkt.n_active), kkt=up.kkt.worst, clarabel_s=law.last_clarabel_time_s)
-        raw = law.last_raw_du
-        rec["raw_vs_polished"] = float(np.linalg.norm(raw - up.du) / np.linalg.norm(up.du))
+        # Noisy trials: the comparison stage's constrained variant (current amplitude and step, no error
+        # band: white sensor noise in e_j cannot be learnt away, so a band would be infeasible).
+        prob_n = noilc_problem(case["model"], replace(case["spec"], error_band_track=None))
+        rec.update(_realisation(prob))
+        if solver.startswith("structured"):
+            method = "auto" if solver.endswith("auto") else "ipm"
+            StructuredNoilc(prob, method=method).update(e0, u0, z0)  # warm-up (numba)
+            law, rec["setup_s"], _ = _timed(lambda: StructuredNoilc(prob, method=method))
+            law_n = StructuredNoilc(prob_n, method=method)
+
+            def how(up):
+                return f"{up.solver.split('-', 1)[1]} {up.iterations}"
+        else:
+            # DenseNoilc defaults: Clarabel gap/feasibility tolerances 1e-10, then the dense active-set polish.
+            law, rec["setup_s"], _ = _timed(lambda: DenseNoilc(prob, polish=True))
+            law_n = DenseNoilc(prob_n, polish=True)
+
+            def how(up):
+                return f"clarabel {up.iterations}{'+p' if up.polished else ''}"
+        # The data of the four updates: from this solver's own updates, or (ipm, clarabel) the same data
+        # as structured-auto, so that every row solves the same QPs.
+        shared = os.path.join(outdir, f"{loop}_{n}_data.npz")
+        given = np.load(shared) if solver != "structured-auto" and os.path.exists(shared) else None
+        plan = (("cold", law, lambda ups: (e0, u0, z0)),
+                ("warm", law, lambda ups: _next_trial(case, ups[0])),
+                ("noisy1", law_n, lambda ups: noisy_trial(case, u0, seed=1)),
+                ("noisy2", law_n, lambda ups: noisy_trial(case, ups[2].u_next, seed=2)))
+        ups, kkt, peaks, data = [], [], [], []
+        for i, (key, lw, make) in enumerate(plan):
+            if given is not None:
+                e, uj, zj = given["e"][i], given["u"][i], {"i": given["i"][i]}
+            elif key in ("warm", "noisy2") and ups[-1] is None:  # its data come from the failed update
+                e = None
+            else:
+                e, uj, zj = make(ups)
+            if e is None:
+                ups.append(None)
+                continue
+            data.append((e, uj, zj["i"]))
+            try:
+                up, rec[f"{key}_s"], pk = _timed(lambda: lw.update(e, uj, zj))
+            except Exception as exc:  # e.g. Clarabel "optimal_inaccurate": reported, the others still run
+                rec[f"{key}_how"] = f"{type(exc).__name__}"
+                rec.setdefault("errors", []).append(f"{key}: {exc}")
+                ups.append(None)
+                continue
+            rec[f"{key}_how"] = how(up)
+            kkt.append(up.kkt.worst)
+            peaks.append(pk)
+            ups.append(up)
+            if key == "cold" and "clarabel" in solver:
+                rec["clarabel_s"] = law.last_clarabel_time_s
+                rec["raw_vs_polished"] = float(np.linalg.norm(law.last_raw_du - up.du) / np.linalg.norm(up.du))
+        if solver == "structured-auto" and len(data) == len(plan):
+            np.savez(shared, e=np.array([d[0] for d in data]), u=np.array([d[1] for d in data]),
+                     i=np.array([d[2] for d in data]))
+        if ups[0] is not None:
+            rec["n_active"] = dict(ups[0].kkt.n_active)
+        if ups[-1] is not None:
+            rec["n_active_noisy"] = dict(ups[-1].kkt.n_active)
+        rec.update(py_peak_mb=max(peaks, default=0.0), kkt=max(kkt, default=float("nan")))
+        dus = [u.du if u is not None else np.full(n, np.nan) for u in ups]
     rec["drss_mb"] = _rss_mb() - rss0
-    np.save(os.path.join(outdir, f"{solver}_{n}.npy"), np.asarray(up.du))
+    np.save(os.path.join(outdir, f"{loop}_{solver}_{n}.npy"), np.array([np.asarray(d) for d in dus]))
     return rec
 
 
-def _run_child(solver, n, repeat, outdir, timeout_s):
-    cmd = [sys.executable, "-m", "benchmarks.noilc", "--child", solver, str(n), "--repeat", str(repeat),
+def _run_child(loop, solver, n, repeat, outdir, timeout_s):
+    cmd = [sys.executable, "-m", "benchmarks.noilc", "--child", loop, solver, str(n), "--repeat", str(repeat),
            "--outdir", outdir]
     # One BLAS thread: the kernels are sequential, and threaded OpenBLAS on a shared 2-core machine
     # varied 300x (0.003-0.8 s for one 500 x 500 solve).
@@ -130,10 +211,10 @@ def _run_child(solver, n, repeat, outdir, timeout_s):
     try:
         res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout_s)
     except subprocess.TimeoutExpired:
-        return {"solver": solver, "n": n, "error": f"timeout after {timeout_s} s"}
+        return {"loop": loop, "solver": solver, "n": n, "error": f"timeout after {timeout_s} s"}
     line = [ln for ln in res.stdout.splitlines() if ln.startswith("{")]
     if res.returncode != 0 or not line:
-        return {"solver": solver, "n": n, "error": (res.stderr.strip().splitlines() or ["?"])[-1]}
+        return {"loop": loop, "solver": solver, "n": n, "error": (res.stderr.strip().splitlines() or ["?"])[-1]}
     return json.loads(line[-1])
 
 
@@ -143,88 +224,125 @@ def _fmt_t(x):
     return f"{x * 1e3:.1f} ms" if x < 1 else f"{x:.2f} s"
 
 
+def _fmt_ts(*xs):
+    xs = [x for x in xs if x is not None]
+    return " ".join(_fmt_t(x) for x in xs) if xs else "-"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[500, 2000, 8000, 26400])
+    ap.add_argument("--loop", choices=("real", "standin", "both"), default="both")
     ap.add_argument("--dense-max", type=int, default=2000, help="largest N for the dense lifted solvers")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--timeout", type=float, default=900.0, help="per-child time limit [s]")
     ap.add_argument("--json", type=str, default=None, help="write the records to this file")
-    ap.add_argument("--child", nargs=2, metavar=("SOLVER", "N"), help=argparse.SUPPRESS)
+    ap.add_argument("--child", nargs=3, metavar=("LOOP", "SOLVER", "N"), help=argparse.SUPPRESS)
     ap.add_argument("--outdir", type=str, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
-        print(json.dumps(child(args.child[0], int(args.child[1]), args.repeat, args.outdir)))
+        print(json.dumps(child(args.child[0], args.child[1], int(args.child[2]), args.repeat, args.outdir)))
         return 0
 
+    loops = ("standin", "real") if args.loop == "both" else (args.loop,)
     load0 = os.getloadavg()
     recs = []
     with tempfile.TemporaryDirectory() as tmp:
+        if "real" in loops:
+            from benchmarks._standin import real_loop
+
+            print("  building the real loop (plant + dob stages) ...", file=sys.stderr, flush=True)
+            real_loop(cache=os.path.join(tmp, "real_loop.npz"))
         for n in args.sizes:
-            for solver in SOLVERS:
-                if solver.startswith("dense") and n > args.dense_max:
-                    continue
-                print(f"  running {solver:16s} N = {n} ...", file=sys.stderr, flush=True)
-                recs.append(_run_child(solver, n, args.repeat, tmp, args.timeout))
-        du = {(r["solver"], r["n"]): np.load(os.path.join(tmp, f"{r['solver']}_{r['n']}.npy"))
+            for loop in loops:
+                for solver in SOLVERS:
+                    if solver.startswith("dense") and n > args.dense_max:
+                        continue
+                    print(f"  running {loop:7s} {solver:16s} N = {n} ...", file=sys.stderr, flush=True)
+                    recs.append(_run_child(loop, solver, n, args.repeat, tmp, args.timeout))
+        du = {(r["loop"], r["solver"], r["n"]): np.load(os.path.join(tmp, f"{r['loop']}_{r['solver']}_{r['n']}.npy"))
               for r in recs if "error" not in r}
     for r in recs:
         if "error" in r:
             continue
-        n = r["n"]
+        key = (r["loop"], r["n"])
         ref = ("dense-numpy" if r["solver"] in ("riccati", "dense-numpy")
-               else "dense-clarabel" if ("dense-clarabel", n) in du else "structured-ipm")
-        if ref != r["solver"] and (ref, n) in du:
-            a, b = du[(r["solver"], n)], du[(ref, n)]
-            r["rel_diff"] = float(np.linalg.norm(a - b) / np.linalg.norm(b))
+               else "dense-clarabel" if (r["loop"], "dense-clarabel", r["n"]) in du else "structured-ipm")
+        if ref != r["solver"] and (key[0], ref, key[1]) in du:
+            a, b = du[(key[0], r["solver"], key[1])], du[(key[0], ref, key[1])]
+            m = min(len(a), len(b))
+            diffs = [float(np.linalg.norm(a[i] - b[i]) / np.linalg.norm(b[i])) for i in range(m)
+                     if np.all(np.isfinite(a[i])) and np.all(np.isfinite(b[i]))]
+            if diffs:
+                r["rel_diff"] = max(diffs)
+                r["rel_n"] = len(diffs)
             r["rel_to"] = ref
     load1 = os.getloadavg()
 
-    print(f"\nNOILC per-trial update, stand-in loop (order {recs[0].get('n_states', '?')} + step state), "
-          f"load average {load0[0]:.1f} -> {load1[0]:.1f} on {os.cpu_count()} cores\n")
-    hdr = (f"{'N':>6} {'solver':16} {'setup':>10} {'update/cold':>12} {'warm':>10} {'how (cold | warm)':>28} "
-           f"{'dRSS':>9} {'py-peak':>9} {'KKT':>8} {'rel.diff':>9}  active")
+    print(f"\nNOILC per-trial update, loops: {', '.join(loops)}; load average {load0[0]:.1f} -> {load1[0]:.1f} "
+          f"on {os.cpu_count()} cores")
+    for loop in loops:
+        info = next((r for r in recs if r.get("loop") == loop and "form" in r and r["solver"] == "structured-auto"),
+                    next((r for r in recs if r.get("loop") == loop and "form" in r), None))
+        if info:
+            print(f"  {loop}: loop order {info['n_states']}; constrained problem realised with {info['n_sys']} states "
+                  f"({info['form']} form, largest block {info['max_block']}, {info['n_removed']} states dropped as "
+                  f"non-minimal, transformation cond {info['cond']:.3g}, impulse error {info['impulse_error']:.1e})")
+    hdr = (f"\n{'N':>6} {'loop':8} {'solver':16} {'setup':>9} {'update/cold':>11} {'warm':>9} {'noisy (2)':>17} "
+           f"{'how (cold | warm | noisy | noisy)':>42} {'dRSS':>7} {'py-peak':>8} {'KKT':>7} {'rel.diff':>8}  active")
     print(hdr)
     print("-" * len(hdr))
-    for r in recs:
-        if "error" in r:
-            print(f"{r['n']:>6} {r['solver']:16} ERROR {r['error']}")
-            continue
-        if "clarabel_s" in r:
-            r["note"] = (f"Clarabel {_fmt_t(r['clarabel_s'])} of it; raw Clarabel du differs from the polished "
-                         f"optimum by {r['raw_vs_polished']:.1e}")
-        upd = r.get("update_s", r.get("cold_s"))
-        how = (f"{r.get('cold_how', '')} | {r.get('warm_how', '')}" if "cold_how" in r
-               else f"{r.get('n_time_varying', '')} time-varying gains" if "n_time_varying" in r else "")
-        act = r.get("n_active", "")
-        act = " ".join(f"{k}={v}" for k, v in act.items()) if act else ""
-        rd = f"{r['rel_diff']:.1e}" if "rel_diff" in r else "-"
-        print(f"{r['n']:>6} {r['solver']:16} {_fmt_t(r.get('setup_s')):>10} {_fmt_t(upd):>12} "
-              f"{_fmt_t(r.get('warm_s')):>10} {how:>28} {r['drss_mb']:>7.0f}MB {r['py_peak_mb']:>7.0f}MB "
-              f"{r['kkt']:>8.0e} {rd:>9}  {act}")
-        if "note" in r:
-            print(f"{'':>24}({r['note']})")
-    # Ratios at each N.
-    print("\nratios (same N):")
-    by = {(r["solver"], r["n"]): r for r in recs if "error" not in r}
     for n in args.sizes:
-        parts = []
-        ric, dn = by.get(("riccati", n)), by.get(("dense-numpy", n))
-        if ric and dn:
-            parts.append(f"dense-numpy / riccati = {dn['update_s'] / ric['update_s']:.0f}x")
-        sa, si, dc = by.get(("structured-auto", n)), by.get(("structured-ipm", n)), by.get(("dense-clarabel", n))
-        if dc and sa:
-            parts.append(f"clarabel / structured-auto(cold) = {dc['cold_s'] / sa['cold_s']:.0f}x")
-        if dc and si:
-            parts.append(f"clarabel / structured-ipm = {dc['cold_s'] / si['cold_s']:.0f}x")
-        if sa and si:
-            parts.append(f"ipm / auto(cold) = {si['cold_s'] / sa['cold_s']:.1f}x")
-        print(f"  N = {n:>5}: " + ("; ".join(parts) if parts else "-"))
+        for r in recs:
+            if r["n"] != n:
+                continue
+            if "error" in r:
+                print(f"{r['n']:>6} {r['loop']:8} {r['solver']:16} ERROR {r['error'][:150]}")
+                continue
+            upd = r.get("update_s", r.get("cold_s"))
+            how = (" | ".join(r.get(f"{k}_how", "") for k in ("cold", "warm", "noisy1", "noisy2")) if "cold_how" in r
+                   else f"{r.get('n_time_varying', '')} time-varying gains" if "n_time_varying" in r else "")
+            act = r.get("n_active", "")
+            act = " ".join(f"{k.split(':')[0]}={v}" for k, v in act.items()) if act else ""
+            if r.get("n_active_noisy"):
+                act += " (noisy: " + " ".join(f"{k.split(':')[0]}={v}" for k, v in r["n_active_noisy"].items()) + ")"
+            rd = f"{r['rel_diff']:.1e}" if "rel_diff" in r else "-"
+            print(f"{r['n']:>6} {r['loop']:8} {r['solver']:16} {_fmt_t(r.get('setup_s')):>9} {_fmt_t(upd):>11} "
+                  f"{_fmt_t(r.get('warm_s')):>9} {_fmt_ts(r.get('noisy1_s'), r.get('noisy2_s')):>17} {how:>42} "
+                  f"{r['drss_mb']:>5.0f}MB {r['py_peak_mb']:>6.0f}MB {r['kkt']:>7.0e} {rd:>8}  {act}")
+            for msg in r.get("errors", []):
+                print(f"{'':>32}({msg[:150]})")
+            if "clarabel_s" in r:
+                print(f"{'':>32}(Clarabel {_fmt_t(r['clarabel_s'])} of the cold update; raw Clarabel du differs from "
+                      f"the polished optimum by {r['raw_vs_polished']:.1e})")
+    # Ratios at each N.
+    print("\nratios (same N, same loop):")
+    by = {(r["loop"], r["solver"], r["n"]): r for r in recs if "error" not in r}
+    for n in args.sizes:
+        for loop in loops:
+            parts = []
+            ric, dn = by.get((loop, "riccati", n)), by.get((loop, "dense-numpy", n))
+            if ric and dn:
+                parts.append(f"dense-numpy / riccati = {dn['update_s'] / ric['update_s']:.0f}x")
+            sa, si, dc = (by.get((loop, s_, n)) for s_ in ("structured-auto", "structured-ipm", "dense-clarabel"))
+            if dc and sa:
+                parts.append(f"clarabel / structured-auto(cold) = {dc['cold_s'] / sa['cold_s']:.0f}x")
+            if dc and si:
+                parts.append(f"clarabel / structured-ipm = {dc['cold_s'] / si['cold_s']:.0f}x")
+            if sa and si:
+                parts.append(f"ipm / auto(cold) = {si['cold_s'] / sa['cold_s']:.1f}x")
+            print(f"  N = {n:>5} {loop:8}: " + ("; ".join(parts) if parts else "-"))
     full = max(args.sizes)
-    ric, sa, si = by.get(("riccati", full)), by.get(("structured-auto", full)), by.get(("structured-ipm", full))
-    print(f"\ntargets at N = {full}: unconstrained {_fmt_t(ric['update_s']) if ric else '-'} (<= 50 ms); "
-          f"constrained auto cold {_fmt_t(sa['cold_s']) if sa else '-'}, warm {_fmt_t(sa['warm_s']) if sa else '-'}, "
-          f"ipm {_fmt_t(si['cold_s']) if si else '-'} (<= 2 s)")
+    print(f"\ntargets at N = {full} (unconstrained <= 50 ms, constrained <= 2 s):")
+    for loop in loops:
+        ric, sa, si = (by.get((loop, s_, full)) for s_ in ("riccati", "structured-auto", "structured-ipm"))
+        worst = lambda r: max([r[k] for k in ("cold_s", "warm_s", "noisy1_s", "noisy2_s") if k in r] or [np.nan])  # noqa: E731
+        def col(r, k):
+            return _fmt_t(r[k]) if r and k in r else ("failed" if r else "-")
+
+        print(f"  {loop:8}: unconstrained {col(ric, 'update_s')}; constrained auto cold {col(sa, 'cold_s')}, "
+              f"warm {col(sa, 'warm_s')}, noisy {col(sa, 'noisy1_s')} / {col(sa, 'noisy2_s')} "
+              f"(worst of those solved {_fmt_t(worst(sa)) if sa else '-'}); ipm worst {_fmt_t(worst(si)) if si else '-'}")
     if args.json:
         Path(args.json).write_text(json.dumps({"load_average": [load0, load1], "records": recs}, indent=2))
     return 0

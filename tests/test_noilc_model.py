@@ -49,11 +49,12 @@ def test_modal_form_reproduces_the_impulse_response(loop):
     assert np.abs(mf.b).max() < 1e3 and np.abs(mf.c).max() < 1e3
 
 
-def test_modal_form_falls_back_for_a_defective_matrix():
-    # A Jordan block (double pole at 0.5, one eigenvector) has no modal basis.
+def test_modal_form_keeps_a_defective_matrix_as_one_block():
+    # A Jordan block (double pole at 0.5, one eigenvector) has no modal basis: the block Schur form
+    # keeps it as one 2x2 upper-triangular block (before the block Schur form: the dense fallback).
     a = np.array([[0.5, 1.0], [0.0, 0.5]])
     mf = modal_form(a, [0.0, 1.0], [[1.0, 0.0]], [0.0])
-    assert mf.form == "dense"
+    assert mf.form != "dense" and list(mf.block_sizes) == [2]
     v = np.zeros(50)
     v[0] = 1.0
     ref = StateSpace(a, [[0.0], [1.0]], [[1.0, 0.0]], [[0.0]], TS).impulse(50)

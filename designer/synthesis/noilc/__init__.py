@@ -29,7 +29,7 @@ from designer.synthesis.noilc.spec import ErrorBand, NoilcSpec, OutputLimit
 
 __all__ = [
     "NoilcSpec", "OutputLimit", "ErrorBand",
-    "TrialModel", "ModalRealisation", "modal_form",
+    "TrialModel", "ModalRealisation", "modal_form", "BlockSchur", "block_diagonal_schur",
     "NoilcProblem", "ConstraintRow", "noilc_problem",
     "NoilcUpdate", "KktResiduals",
     "RiccatiNoilc", "StructuredNoilc", "DenseNoilc", "dense_direct_update", "lifted_qp", "LiftedQp",
@@ -37,7 +37,8 @@ __all__ = [
 ]
 
 _LAZY = {
-    "TrialModel": "model", "ModalRealisation": "model", "modal_form": "model",
+    "TrialModel": "model", "ModalRealisation": "model", "modal_form": "model", "BlockSchur": "model",
+    "block_diagonal_schur": "model",
     "NoilcProblem": "problem", "ConstraintRow": "problem", "noilc_problem": "problem",
     "NoilcUpdate": "result", "KktResiduals": "result",
     "RiccatiNoilc": "riccati", "StructuredNoilc": "ipm",

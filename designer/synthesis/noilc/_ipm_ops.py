@@ -7,10 +7,9 @@ keep ``s = 1``, ``l = 0``). Notation of Nocedal & Wright sec. 16.6.
 
 from __future__ import annotations
 
-import numpy as np
 from numba import njit
 
-__all__ = ["residuals", "barrier", "rhs", "direction", "mu_affine", "advance"]
+__all__ = ["residuals", "barrier", "rhs", "direction", "mu_affine", "advance", "centrality"]
 
 
 @njit(cache=True, nogil=True)
@@ -90,3 +89,29 @@ def advance(alpha, s_lo, s_hi, l_lo, l_hi, ds_lo, ds_hi, dl_lo, dl_hi):
             s_hi[k, r] += alpha * ds_hi[k, r]
             l_lo[k, r] += alpha * dl_lo[k, r]
             l_hi[k, r] += alpha * dl_hi[k, r]
+
+
+@njit(cache=True, nogil=True)
+def centrality(alpha, mu_t, m_lo, m_hi, s_lo, s_hi, l_lo, l_hi, ds_lo, ds_hi, dl_lo, dl_hi, c_lo, c_hi):
+    """Gondzio's centrality corrector: lower ``c`` by the push ``t`` of the trial products into ``[0.1, 10] mu_t``.
+
+    The trial point is the step ``alpha`` along ``(ds, dl)``; a product
+    ``p = (s + alpha ds)(l + alpha dl)`` below ``0.1 mu_t`` is pushed up to it,
+    one above ``10 mu_t`` down to it (by at most ``10 mu_t``). The next
+    direction then satisfies ``s dl + l ds = -(c - t)``.
+    """
+    lo_t, hi_t = 0.1 * mu_t, 10.0 * mu_t
+    for k in range(s_lo.shape[0]):
+        for r in range(s_lo.shape[1]):
+            if m_lo[k, r] > 0.0:
+                p = (s_lo[k, r] + alpha * ds_lo[k, r]) * (l_lo[k, r] + alpha * dl_lo[k, r])
+                if p < lo_t:
+                    c_lo[k, r] -= lo_t - p
+                elif p > hi_t:
+                    c_lo[k, r] -= max(hi_t - p, -hi_t)
+            if m_hi[k, r] > 0.0:
+                p = (s_hi[k, r] + alpha * ds_hi[k, r]) * (l_hi[k, r] + alpha * dl_hi[k, r])
+                if p < lo_t:
+                    c_hi[k, r] -= lo_t - p
+                elif p > hi_t:
+                    c_hi[k, r] -= max(hi_t - p, -hi_t)

@@ -1,8 +1,9 @@
 """numba kernels of the structured NOILC solvers (sequential recursions over one trial).
 
 Every kernel works on a discrete single-input system with a block-diagonal
-``A`` (real modal form, blocks of size 1 or 2, or one dense block as the
-fallback; block ``b`` is ``A[blk[b]:blk[b+1], blk[b]:blk[b+1]]``), input
+``A`` (real modal form, blocks of size 1 or 2; small upper-triangular blocks
+of the block Schur form; or one dense block as the fallback; block ``b`` is
+``A[blk[b]:blk[b+1], blk[b]:blk[b+1]]``), input
 vector ``B`` (n,), output rows ``Co`` (m, n), ``Do`` (m,), zero initial
 state. With ``w_k = Co x_k + Do v_k`` the kernels compute
 
@@ -17,7 +18,10 @@ state. With ``w_k = Co x_k + Do v_k`` the kernels compute
   gain is stationary to rounding (``P_k`` depends on ``N - k`` only).
 
 Cost per sample: O(n^2 + m n^2) for ``factor``, O(m n) for the others
-(with 1x1/2x2 blocks). Derivation: standard dynamic programming with
+(with 1x1/2x2 blocks: :func:`factor_modal`, :func:`solve_modal`; with
+larger small blocks: :func:`factor_ell`, :func:`solve_ell`, about 20 %
+slower at the same ``n``; the generic :func:`factor` loops over the blocks
+and is O(n^3) per sample for one dense block). Derivation: standard dynamic programming with
 ``V_k(x) = 1/2 x' P_k x + p_k' x``, ``P_N = 0``, ``p_N = 0``.
 """
 
@@ -26,7 +30,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["simulate", "adjoint", "factor", "solve", "factor_tail", "factor_modal", "solve_modal"]
+__all__ = ["simulate", "adjoint", "factor", "solve", "factor_tail", "factor_modal", "solve_modal",
+           "factor_ell", "solve_ell"]
 
 
 @njit(cache=True, nogil=True)
@@ -384,6 +389,137 @@ def solve_modal(da, oa, ob, pa, bvec, co, do, kgain, hvv, qo, f):
             w[k, o] = t
         for i in range(n):
             xn[i] = da[i] * x[i] + ob[i] * x[pa[i]] + bvec[i] * s
+        for i in range(n):
+            x[i] = xn[i]
+    return v, w
+
+
+# --------------------------------------------------- small-block (ELL) form
+# A block diagonal with blocks of any (small) size, e.g. the block Schur form of :mod:`.model` with
+# a cluster of repeated or defective eigenvalues in an upper-triangular block. Stored as the
+# diagonal da (n,) and ``w`` off-diagonal entries per column and per row (padded with zeros):
+# column i: A[ci[q, i], i] = cv[q, i]; row i: A[i, ri[q, i]] = rv[q, i] (q < w, indices inside the
+# block of i; a padding entry has value 0 and index i). Then
+# (A x)_i = da_i x_i + sum_q rv[q, i] x[ri[q, i]] and (A' x)_i = da_i x_i + sum_q cv[q, i] x[ci[q, i]].
+# The 1x1/2x2 modal form is the case w = 1 (:func:`factor_modal`, faster: fixed width).
+
+@njit(cache=True, nogil=True, fastmath=True)
+def factor_ell(da, ci, cv, bvec, co, do, w, rho, kgain, hvv):
+    """:func:`factor` for the small-block (ELL) form; the loops of :func:`factor_modal` with ``w`` off-diagonals."""
+    n = bvec.size
+    m = do.size
+    nw = ci.shape[0]
+    nt = w.shape[0]
+    p = np.zeros((n, n))
+    tt = np.empty((n, n))
+    pb = np.empty(n)
+    h = np.empty(n)
+    row = np.empty(n)
+    for k in range(nt - 1, -1, -1):
+        wk = w[k]
+        hv = rho
+        for o in range(m):
+            hv += wk[o] * do[o] * do[o]
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += p[i, j] * bvec[j]
+            pb[i] = s
+            hv += bvec[i] * s
+        for i in range(n):
+            s = da[i] * pb[i]
+            for q in range(nw):
+                s += cv[q, i] * pb[ci[q, i]]
+            h[i] = s
+        for o in range(m):
+            c = wk[o] * do[o]
+            if c != 0.0:
+                for i in range(n):
+                    h[i] += c * co[o, i]
+        inv = 1.0 / hv
+        hvv[k] = hv
+        for i in range(n):
+            kgain[k, i] = h[i] * inv
+        # tt = P A, then P <- A' tt + sum_o W_o co_o co_o' - h h' / Hvv (row by row, symmetrised).
+        for j in range(n):
+            for i in range(n):
+                tt[j, i] = p[j, i] * da[i]
+            for q in range(nw):
+                for i in range(n):
+                    tt[j, i] += p[j, ci[q, i]] * cv[q, i]
+        for i in range(n):
+            di = da[i]
+            hi = h[i] * inv
+            for j in range(n):
+                row[j] = di * tt[i, j] - hi * h[j]
+            for q in range(nw):
+                a = cv[q, i]
+                if a != 0.0:
+                    li = ci[q, i]
+                    for j in range(n):
+                        row[j] += a * tt[li, j]
+            for o in range(m):
+                c = wk[o] * co[o, i]
+                if c != 0.0:
+                    for j in range(n):
+                        row[j] += c * co[o, j]
+            for j in range(i, n):
+                p[i, j] = row[j]
+        for i in range(n):
+            for j in range(i + 1, n):
+                p[j, i] = p[i, j]
+
+
+@njit(cache=True, nogil=True, fastmath=True)
+def solve_ell(da, ci, cv, ri, rv, bvec, co, do, kgain, hvv, qo, f):
+    """:func:`solve` for the small-block (ELL) form; returns ``(v, w)``."""
+    n = bvec.size
+    m = do.size
+    nw = ci.shape[0]
+    nt = f.size
+    kff = np.empty(nt)
+    p = np.zeros(n)
+    pn = np.empty(n)
+    for k in range(nt - 1, -1, -1):
+        hv = f[k]
+        for o in range(m):
+            hv += qo[k, o] * do[o]
+        for i in range(n):
+            hv += bvec[i] * p[i]
+        c = hv / hvv[k]
+        kff[k] = c
+        ch = c * hvv[k]
+        for i in range(n):
+            s = da[i] * p[i] - kgain[k, i] * ch
+            for q in range(nw):
+                s += cv[q, i] * p[ci[q, i]]
+            pn[i] = s
+        for o in range(m):
+            q = qo[k, o]
+            if q != 0.0:
+                for i in range(n):
+                    pn[i] += q * co[o, i]
+        for i in range(n):
+            p[i] = pn[i]
+    v = np.empty(nt)
+    w = np.empty((nt, m))
+    x = np.zeros(n)
+    xn = np.empty(n)
+    for k in range(nt):
+        s = -kff[k]
+        for i in range(n):
+            s -= kgain[k, i] * x[i]
+        v[k] = s
+        for o in range(m):
+            t = do[o] * s
+            for i in range(n):
+                t += co[o, i] * x[i]
+            w[k, o] = t
+        for i in range(n):
+            t = da[i] * x[i] + bvec[i] * s
+            for q in range(nw):
+                t += rv[q, i] * x[ri[q, i]]
+            xn[i] = t
         for i in range(n):
             x[i] = xn[i]
     return v, w

@@ -5,8 +5,11 @@ Both paths solve the QP of :mod:`.problem` (``min 1/2 v'Hv + g'v``,
 ``H`` or ``E``:
 
 * active set (:mod:`.polish`): one penalised Riccati factorisation per
-  round, started from the previous trial's active set; fast when it
-  settles (1-4 rounds on the stand-in case), not globally convergent;
+  round, started from the previous trial's active set when it contains most
+  of the rows that the unconstrained update violates (noise-free trials),
+  else from those violations (noisy data, where the active set moves with
+  the noise); fast when it settles (1-4 rounds on noise-free trials, 4-8
+  with noisy data on the real loop at N = 26 400), not globally convergent;
 * interior point, the robust path and the fallback, followed by the same
   active-set solve as a polish.
 
@@ -24,6 +27,10 @@ solved twice (predictor, corrector) by :func:`._kernels.solve`. The dynamics
 are eliminated exactly (every ``E v`` is a simulation), so only the
 inequality residuals and stationarity are iterated on. The iterate is then
 polished to the exact optimum of its active set (:mod:`.polish`).
+
+Cost: the factorisations dominate (O(N n^2 m) each on the block-diagonal
+realisation of :func:`.model.modal_form`); the unconstrained one, which does
+not depend on the trial data, is computed once per law and kept.
 """
 
 from __future__ import annotations
@@ -68,7 +75,12 @@ class StructuredNoilc:
         Refine the interior-point solution to the exact optimum of its
         active set (default).
     max_rounds : int
-        Active-set rounds before the fallback.
+        Active-set rounds before the fallback (the rounds also stop early
+        when the number of changed rows fails to decrease twice in a row).
+    correctors : int
+        Largest number of Gondzio centrality correctors per interior-point
+        iteration (tried when the step is shorter than 0.9; 0: plain
+        Mehrotra predictor-corrector).
 
     Attributes
     ----------
@@ -84,12 +96,14 @@ class StructuredNoilc:
     solver_name = "structured"
 
     def __init__(self, problem: NoilcProblem, method: str = "auto", tol: float | None = None,
-                 max_iterations: int | None = None, polish: bool = True, max_rounds: int = 6):
+                 max_iterations: int | None = None, polish: bool = True, max_rounds: int = 20,
+                 correctors: int = 2):
         if method not in ("auto", "ipm", "active-set"):
             raise SpecError(f"method must be 'auto', 'ipm' or 'active-set', got {method!r}")
         self.problem = problem
         self.method = method
         self.max_rounds = int(max_rounds)
+        self.correctors = int(correctors)
         self._warm = None
         self.last_method = ""
         self.tol = float(problem.spec.tol if tol is None else tol)
@@ -98,6 +112,7 @@ class StructuredNoilc:
         n, s = problem.n_samples, problem.sys
         self._k = np.empty((n, s.n_states))
         self._hvv = np.empty(n)
+        self._free = None
         self.last_history: list[dict] = []
         self.last_active_set = None
         # Curvature ratio kappa = |H| / |E|^2: a row counts as active when its barrier weight
@@ -122,6 +137,19 @@ class StructuredNoilc:
         """``(dv, [Gp dv, E dv])`` of the current factorisation."""
         p = self.problem
         return p.sys.solve(p.co, p.do, self._k, self._hvv, qo, f)
+
+    def _free_solve(self, qo, f):
+        """``(v, [Gp v, E v])`` of the unconstrained problem (weights without barrier or penalty).
+
+        Its factorisation does not depend on the trial data: it is computed on
+        the first update and kept (``N n`` floats), one factorisation less per update.
+        """
+        p = self.problem
+        if self._free is None:
+            k, hvv = np.empty_like(self._k), np.empty_like(self._hvv)
+            p.sys.factor(p.co, p.do, p.stage_weights(), p.rho, k, hvv)
+            self._free = (k, hvv)
+        return p.sys.solve(p.co, p.do, self._free[0], self._free[1], qo, f)
 
     def _gradient(self, v, lam, target, u, w=None):
         """``H v + g + E' lam`` (``w = [Gp v, E v]`` if known)."""
@@ -228,17 +256,24 @@ class StructuredNoilc:
         qo = np.zeros((n, 1 + nr))
         qo[:, 0] = -p.spec.error_weight * target
         f_lin = p.spec.input_weight * u
-        self._factor(p.stage_weights())
-        v, w = self._solve(qo, f_lin)
+        v, w = self._free_solve(qo, f_lin)
         g_scale = max(1e-300, np.abs(p.adjoint(qo, f_lin)).max())
         ev = w[:, 1:]
         with np.errstate(invalid="ignore"):
             act_hi = np.isfinite(hi) & (ev > hi)
             act_lo = np.isfinite(lo) & (ev < lo)
         if self._warm is not None and self._warm[0].shape == act_hi.shape:
-            # Later trials: the previous trial's active set is the better guess.
-            act_hi = self._warm[0] & np.isfinite(hi)
-            act_lo = self._warm[1] & np.isfinite(lo) & ~act_hi
+            # Later trials: the previous trial's active set is the better guess when the data changed
+            # little, i.e. when it contains most of the rows the unconstrained update violates now
+            # (deterministic trials: 1-2 rounds instead of 4-5 on the stand-in). With noisy data the
+            # active set moves with the noise (measured on the real loop: overlap 10-15 %, 8 rounds
+            # from the previous set against 4-7 from the violations), so the violations are kept then.
+            w_hi = self._warm[0] & np.isfinite(hi)
+            w_lo = self._warm[1] & np.isfinite(lo) & ~w_hi
+            n_viol = int(act_hi.sum() + act_lo.sum())
+            overlap = int((act_hi & w_hi).sum() + (act_lo & w_lo).sum())
+            if 2 * overlap >= n_viol:
+                act_hi, act_lo = w_hi, w_lo
         return self._active_set(v, np.zeros((n, nr)), act_lo, act_hi, lo, hi, target, u, g_scale,
                                 self.max_rounds)
 
@@ -251,8 +286,7 @@ class StructuredNoilc:
         qo = np.zeros((n, 1 + nr))
         qo[:, 0] = -we * target
         f_lin = sp.input_weight * u
-        self._factor(weights)
-        v, w = self._solve(qo, f_lin)
+        v, w = self._free_solve(qo, f_lin)
         if nr == 0:
             return v, None, 0, False
         m_lo, m_hi = np.isfinite(lo).astype(float), np.isfinite(hi).astype(float)
@@ -333,7 +367,31 @@ class StructuredNoilc:
             dv, dw = self._solve(qn, r_d)
             a_max = ops.direction(np.ascontiguousarray(dw[:, 1:]), m_lo, m_hi, s_lo, s_hi, l_lo, l_hi, r_lo, r_hi,
                                   c_lo, c_hi, ds_lo, ds_hi, dl_lo, dl_hi)
+            # Multiple centrality correctors (Gondzio, Comput. Optim. Appl. 6, 1996): when the step is
+            # short, push the complementarity products of the trial point of a longer step into
+            # [0.1, 10] x the centring target; each corrector is one more solve with the same
+            # factorisation, kept only if it lengthens the step. Same iterates' limit, fewer iterations.
+            n_corr = 0
+            for _ in range(self.correctors if a_max < 0.9 else 0):
+                a_try = min(1.0, 1.5 * a_max + 0.1)
+                mu_t = sigma * mu if sigma * mu > 0 else mu_aff
+                keep = (dv, dw, ds_lo.copy(), ds_hi.copy(), dl_lo.copy(), dl_hi.copy(), c_lo.copy(), c_hi.copy())
+                ops.centrality(a_try, mu_t, m_lo, m_hi, s_lo, s_hi, l_lo, l_hi, ds_lo, ds_hi, dl_lo, dl_hi,
+                               c_lo, c_hi)
+                ops.rhs(m_lo, m_hi, s_lo, s_hi, l_lo, l_hi, r_lo, r_hi, c_lo, c_hi, qn[:, 1:])
+                dv, dw = self._solve(qn, r_d)
+                a_new = ops.direction(np.ascontiguousarray(dw[:, 1:]), m_lo, m_hi, s_lo, s_hi, l_lo, l_hi, r_lo,
+                                      r_hi, c_lo, c_hi, ds_lo, ds_hi, dl_lo, dl_hi)
+                if a_new >= a_max + 0.1 * (a_try - a_max):
+                    a_max = a_new
+                    n_corr += 1
+                    continue
+                dv, dw = keep[0], keep[1]
+                for dst, src in zip((ds_lo, ds_hi, dl_lo, dl_hi, c_lo, c_hi), keep[2:]):
+                    dst[:] = src
+                break
             alpha = min(1.0, _STEP_FRACTION * a_max)
+            self.last_history[-1].update(alpha=float(alpha), correctors=n_corr)
             v = v + alpha * dv
             w = w + alpha * dw
             ev = np.ascontiguousarray(w[:, 1:])

@@ -85,7 +85,7 @@ def active_set_solve(grad, apply_all, make_solver, lo, hi, v, lam, act_lo, act_h
     max_rounds, max_refine : int
         Limits on active-set rounds and refinement steps per round; the
         rounds also stop (``success=False``) when the number of changed rows
-        fails to decrease twice in a row.
+        fails to decrease twice in a row or to halve within three rounds.
     loose : float
         Residual at which a round stops refining to test the active set;
         the last round refines to rounding.
@@ -143,8 +143,12 @@ def active_set_solve(grad, apply_all, make_solver, lo, hi, v, lam, act_lo, act_h
         act_lo = (act_lo & ~wrong_lo) | viol_lo
         lam = np.where(act_lo | act_hi, lam, 0.0)
         # Give up early when the rounds do not settle (the primal-dual active-set step is not
-        # globally convergent for general QPs): two rounds in a row without fewer changes.
+        # globally convergent for general QPs): two rounds in a row without fewer changes, or fewer
+        # than half the changes of three rounds before (settling rounds shrink them geometrically:
+        # 172, 64, 26, 10, 7, 4 on noisy data of the real loop; a cycling band: 54, 48, 42, 44, ...).
         n_changes.append(int(wrong_hi.sum() + wrong_lo.sum() + viol_hi.sum() + viol_lo.sum()))
         if len(n_changes) >= 3 and n_changes[-1] >= n_changes[-2] >= n_changes[-3]:
+            return ActiveSetResult(v, lam, False, rnd, n_ref)
+        if len(n_changes) >= 4 and n_changes[-1] > 2 and 2 * n_changes[-1] > n_changes[-4]:
             return ActiveSetResult(v, lam, False, rnd, n_ref)
     return ActiveSetResult(v, lam, False, max_rounds, n_ref)
