@@ -229,6 +229,17 @@ def _fmt_ts(*xs):
     return " ".join(_fmt_t(x) for x in xs) if xs else "-"
 
 
+def _stage_timings(problem: str) -> dict:
+    """Run ``designer run PROBLEM --stages noilc_compare`` in a subprocess and read its update timings."""
+    with tempfile.TemporaryDirectory() as out:
+        print(f"  running the noilc_compare stage of {problem} ...", file=sys.stderr, flush=True)
+        subprocess.run([sys.executable, "-c", "from designer.cli import main; raise SystemExit(main())", "run",
+                        problem, "--stages", "noilc_compare", "--quiet", "--out", out], check=True)
+        timings = json.loads(Path(out, "noilc_compare_timings.json").read_text())
+        settings = json.loads(Path(out, "summary.json").read_text())["compare"]["settings"]
+    return {"timings": timings, "n_samples": settings["n_samples"], "model_states": settings["model_states"]}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[500, 2000, 8000, 26400])
@@ -237,6 +248,10 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--timeout", type=float, default=900.0, help="per-child time limit [s]")
     ap.add_argument("--json", type=str, default=None, help="write the records to this file")
+    ap.add_argument("--stage", type=str, default=None, metavar="PROBLEM",
+                    help="also time the constrained updates of the noilc_compare stage of this problem file "
+                         "(real loop, full trial, ZPET feed-forward, the stage's limits), e.g. "
+                         "problems/nss_ilc_compare.toml")
     ap.add_argument("--child", nargs=3, metavar=("LOOP", "SOLVER", "N"), help=argparse.SUPPRESS)
     ap.add_argument("--outdir", type=str, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -343,8 +358,18 @@ def main(argv=None) -> int:
         print(f"  {loop:8}: unconstrained {col(ric, 'update_s')}; constrained auto cold {col(sa, 'cold_s')}, "
               f"warm {col(sa, 'warm_s')}, noisy {col(sa, 'noisy1_s')} / {col(sa, 'noisy2_s')} "
               f"(worst of those solved {_fmt_t(worst(sa)) if sa else '-'}); ipm worst {_fmt_t(worst(si)) if si else '-'}")
+    stage = _stage_timings(args.stage) if args.stage else None
+    if stage:
+        print(f"\nthe noilc_compare stage of {args.stage} (real loop, {stage['model_states']} states, "
+              f"N = {stage['n_samples']} per trial (the pre-roll sets the initial state), every update of every study):")
+        for name in ("noilc", "noilc_constrained"):
+            t = stage["timings"].get(name)
+            if t:
+                print(f"  {name:18}: {t['updates']} updates, median {_fmt_t(t['update_ms_median'] / 1e3)}, "
+                      f"max {_fmt_t(t['update_ms_max'] / 1e3)}")
     if args.json:
-        Path(args.json).write_text(json.dumps({"load_average": [load0, load1], "records": recs}, indent=2))
+        Path(args.json).write_text(json.dumps({"load_average": [load0, load1], "records": recs, "stage": stage},
+                                              indent=2))
     return 0
 
 

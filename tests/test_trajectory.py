@@ -115,3 +115,28 @@ def test_repeated_trials(tr):
     rep = tr.repeated(3)
     assert rep.shape == (3, tr.n_samples)
     assert np.all(rep[2] == tr.pos_track)
+
+
+def test_ramped_transitions_keep_the_writing_region_and_limit_the_jerk(tr):
+    ts = tr.ts_s
+    ramp = build_trajectory(TrajectorySpec(ramp_s=1e-3), ts)
+    width = 2 * round(0.5e-3 / ts) + 1
+    # The writing region (shortened by half a ramp) and the dwells, away from the ramps, are unchanged.
+    assert ramp.writing_mask.sum() < tr.writing_mask.sum()
+    assert np.array_equal(ramp.pos_track[ramp.writing_mask], tr.pos_track[ramp.writing_mask])
+    for phase in ("dwell_id", "dwell_od"):
+        idx = np.flatnonzero(tr.phase_mask(phase))[width:-width]
+        assert np.abs(ramp.pos_track[idx] - tr.pos_track[idx]).max() <= 1e-9 * np.abs(tr.pos_track).max()
+    # Acceleration steps of a_max become ramps: no acceleration change larger than a_max / width per sample.
+    amax = tr.spec.accel_max_in_s2 * tr.spec.track_density_tpi
+    post = ~(ramp.t_s < ramp.phases["writing_guard"][0])
+    assert np.abs(np.diff(tr.acc_track_s2[post])).max() == pytest.approx(amax)
+    assert np.abs(np.diff(ramp.acc_track_s2[post])).max() <= amax / width * (1 + 1e-9)
+    # Still |a| <= a_max and rest at the end.
+    assert np.abs(ramp.acc_track_s2).max() <= amax * (1 + 1e-12)
+    assert ramp.pos_track[-1] == 0.0 and ramp.vel_track_s[-1] == 0.0
+
+
+def test_ramp_that_does_not_fit_rejected():
+    with pytest.raises(SpecError, match="ramp_s"):
+        build_trajectory(TrajectorySpec(ramp_s=0.9), 1.0 / 26400)

@@ -10,6 +10,10 @@ One trial (one period, 1 s by default) is::
     fast return to the OD             |a| = a_max, |v| <= return factor x writing speed
     dwell at the OD                   until the period ends
 
+With ``ramp_s > 0`` the acceleration steps after the writing region (the
+start and end of the deceleration and of the return moves) become ramps of
+that length (jerk limited; the writing region and the dwells are unchanged).
+
 Positions are in tracks from the OD seed track (report footnote 1), positive
 towards the ID. The trial is repeated identically for ``J`` trials.
 """
@@ -46,6 +50,9 @@ class TrajectorySpec:
     writing_end_guard_s: float = param(
         1e-4, doc="writing stops this long before the deceleration (the zero-phase feedforward acts on the "
                   "deceleration step that many samples early)", unit="s", min=0)
+    ramp_s: float = param(
+        0.0, doc="jerk-limited deceleration and return: their acceleration steps become ramps of this length "
+                 "(centred moving average of the profile; 0: the report's bang-bang steps)", unit="s", min=0)
 
     def __post_init__(self):
         check_params(self)
@@ -213,10 +220,26 @@ def build_trajectory(spec: TrajectorySpec, ts_s: float) -> Trajectory:
     vel[m] = -vp + amax * tau
     acc[m] = amax
     # t >= t_ret1: at the OD (y = 0), already zero.
+    half = int(round(0.5 * spec.ramp_s / ts_s))
+    guard = max(spec.writing_end_guard_s, half * ts_s)
+    if half:
+        # A centred moving average keeps y(t) exactly where it is linear over the window (the
+        # constant-speed region, the dwells), so the writing region and the ID/OD positions are
+        # unchanged; the acceleration steps after the writing region become ramps of 2 half + 1
+        # samples (jerk limited), which lowers the reference content above the learning bandwidth.
+        if t_ret1 + (half + 1) * ts_s > n * ts_s:
+            raise SpecError(f"ramp_s = {spec.ramp_s} does not fit: the return ends {n * ts_s - t_ret1:.6g} s "
+                            f"before the period ends", key="trajectory.ramp_s")
+        k0 = int(np.searchsorted(t, t_dec0 - guard - 1e-12))
+        width = 2 * half + 1
+        for arr in (y, vel, acc):
+            pad = np.concatenate([arr[k0 - half:], np.full(half, arr[-1])])
+            arr[k0:] = np.convolve(pad, np.full(width, 1.0 / width), mode="valid")
+        writing &= t < t_dec0 - guard
     phases = {
         "acceleration": (0.0, t_acc),
-        "writing": (t_acc, t_dec0 - spec.writing_end_guard_s),
-        "writing_guard": (t_dec0 - spec.writing_end_guard_s, t_dec0),
+        "writing": (t_acc, t_dec0 - guard),
+        "writing_guard": (t_dec0 - guard, t_dec0),
         "deceleration": (t_dec0, t_id),
         "dwell_id": (t_id, t_ret0),
         "return": (t_ret0, t_ret1),
