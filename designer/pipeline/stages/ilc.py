@@ -31,6 +31,24 @@ class IlcData:
         return {"q_ilc": self.q, "learning": self.learning}
 
 
+
+def _max_error_note(det, tr, k: int) -> str:
+    """Where the largest deterministic error sits in trial ``k + 1`` (the phase of the trajectory)."""
+    n = tr.n_samples
+    if det.stacked_error_tp is None or det.stacked_error_tp.size < (k + 1) * n:
+        return ""
+    e = det.stacked_error_tp[k * n:(k + 1) * n]  # the trials are stacked end to end (Fig. 4.9)
+    i = int(np.argmax(np.abs(e)))
+    t = i * tr.ts_s
+    phase = next((name for name, (t0, t1) in tr.phases.items() if t0 - 1e-12 <= t < t1 - 1e-12), "?")
+    w = float(np.abs(e[tr.writing_mask]).max())
+    note = (f"trial {k + 1}: max |e| {abs(e[i]):.3g} TP at t = {t:.4f} s ({phase}); in the writing region "
+            f"{w:.3g} TP")
+    if phase != "writing" and tr.spec.ramp_s == 0.0:
+        note += ("; the acceleration steps after the writing region ring modes beyond Q_ILC's bandwidth "
+                 "(trajectory.ramp_s makes them jerk limited)")
+    return note
+
 def _case_responses(plant, ctrl, ts_s: float, n_log: int = 2500) -> tuple[dict, dict]:
     """True ``T_u`` (r -> y) of every plant case, each on a grid refined around its resonances."""
     from designer.simulation.loop import closed_loop
@@ -222,7 +240,8 @@ def run(ctx) -> StageOutput:
                     f"{th.residual_vs_reference:.1e} of |y_d|", "< 1e-12"),
         Certificate("deterministic ILC: l2 norm decreases monotonically", monotone,
                     " ".join(f"{x:.3g}" for x in l2d[:6]) + " ...", "non-increasing"),
-        Certificate("deterministic ILC: max-error reduction after 4 trials", red4 >= 0.8, f"{red4:.1%}", ">= 80 %"),
+        Certificate("deterministic ILC: max-error reduction after 4 trials", red4 >= 0.8, f"{red4:.1%}", ">= 80 %",
+                    _max_error_note(det, tr, min(4, spec.trials - 1))),
     ]
     summary = {"ilc": {
         "deterministic": {"l2_tp": det.l2_tp.tolist(), "linf_tp": det.linf_tp.tolist(),
