@@ -41,7 +41,7 @@ import numpy as np
 
 from designer.errors import InfeasibleDesignError, SolverError, SpecError
 from designer.synthesis.noilc import _ipm_ops as ops
-from designer.synthesis.noilc.polish import active_set_solve
+from designer.synthesis.noilc.polish import active_set_solve, exact_active_set_solve
 from designer.synthesis.noilc.problem import NoilcProblem
 
 __all__ = ["StructuredNoilc"]
@@ -49,6 +49,18 @@ __all__ = ["StructuredNoilc"]
 _STEP_FRACTION = 0.995
 #: Largest KKT residual (relative, see KktResiduals) accepted as "optimal".
 _CERTIFICATE_TOL = 1e-6
+#: Active samples in a row of an amplitude row from which the exact active-set rounds go first.
+_LONG_RUN = 100
+
+
+def _longest_run(act) -> int:
+    """Longest run of consecutive True samples in any column of ``act`` (N, n_rows)."""
+    best = 0
+    for col in np.asarray(act, bool).T:
+        if col.any():
+            edges = np.diff(np.concatenate([[0], col.astype(np.int8), [0]]))
+            best = max(best, int((np.flatnonzero(edges < 0) - np.flatnonzero(edges > 0)).max()))
+    return best
 
 
 class StructuredNoilc:
@@ -231,7 +243,11 @@ class StructuredNoilc:
             lo[:d, r], hi[:d, r] = -np.inf, np.inf
         return lo, hi
 
-    def _active_set(self, v, lam, act_lo, act_hi, lo, hi, target, u, g_scale, max_rounds):
+    def _active_set(self, v, lam, act_lo, act_hi, lo, hi, target, u, g_scale, max_rounds, fallback=True):
+        """Active-set rounds from the guess ``act_lo | act_hi``: penalised (:func:`.polish.active_set_solve`)
+        and exact (:func:`.polish.exact_active_set_solve`), the exact ones first when the guess holds a
+        long run of active amplitude rows, where the penalised refinement stalls; otherwise the exact
+        ones only as the ``fallback`` (a good guess: the interior point's active set)."""
         p = self.problem
         q = np.zeros((p.n_samples, 1 + p.n_rows))
 
@@ -243,9 +259,26 @@ class StructuredNoilc:
                 return self._solve(q, f)
             return solve
 
-        res = active_set_solve(lambda vv, ww, ll: self._gradient(vv, ll, target, u, ww), p.apply, make_solver,
-                               lo, hi, v, lam, act_lo, act_hi, sigma=self._sigma, g_scale=g_scale,
-                               max_rounds=max_rounds)
+        def penalised():
+            return active_set_solve(lambda vv, ww, ll: self._gradient(vv, ll, target, u, ww), p.apply, make_solver,
+                                    lo, hi, v, lam, act_lo, act_hi, sigma=self._sigma, g_scale=g_scale,
+                                    max_rounds=max_rounds)
+
+        def exact():
+            qo = np.zeros((p.n_samples, 1 + p.n_rows))
+            qo[:, 0] = -p.spec.error_weight * target
+            zero = np.zeros((p.n_samples, p.n_rows))
+            return exact_active_set_solve(p, lambda vv, ww: self._gradient(vv, zero, target, u, ww), lo, hi,
+                                          act_lo, act_hi, qo=qo, f=p.spec.input_weight * u, g_scale=g_scale)
+
+        amp = [r for r, row in enumerate(p.rows) if row.kind == "amplitude"]
+        long_run = _longest_run((act_lo | act_hi)[:, amp]) >= _LONG_RUN if amp else False
+        first, second = (exact, penalised) if long_run else (penalised, exact)
+        res = first()
+        if (res is None or not res.success) and (long_run or fallback):
+            alt = second()
+            if alt is not None and (alt.success or res is None):
+                res = alt
         self.last_active_set = res
         return res
 
@@ -262,6 +295,7 @@ class StructuredNoilc:
         with np.errstate(invalid="ignore"):
             act_hi = np.isfinite(hi) & (ev > hi)
             act_lo = np.isfinite(lo) & (ev < lo)
+        warm = False
         if self._warm is not None and self._warm[0].shape == act_hi.shape:
             # Later trials: the previous trial's active set is the better guess when the data changed
             # little, i.e. when it contains most of the rows the unconstrained update violates now
@@ -272,10 +306,12 @@ class StructuredNoilc:
             w_lo = self._warm[1] & np.isfinite(lo) & ~w_hi
             n_viol = int(act_hi.sum() + act_lo.sum())
             overlap = int((act_hi & w_hi).sum() + (act_lo & w_lo).sum())
-            if 2 * overlap >= n_viol:
+            warm = 2 * overlap >= n_viol
+            if warm:
                 act_hi, act_lo = w_hi, w_lo
+        # The exact rounds as a fallback only from the previous trial's active set (a good guess).
         return self._active_set(v, np.zeros((n, nr)), act_lo, act_hi, lo, hi, target, u, g_scale,
-                                self.max_rounds)
+                                self.max_rounds, fallback=warm)
 
     def _ipm(self, target, u, lo, hi):
         p = self.problem

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ActiveSetResult", "active_set_solve"]
+__all__ = ["ActiveSetResult", "active_set_solve", "exact_active_set_solve"]
 
 
 @dataclass(frozen=True)
@@ -44,6 +44,12 @@ class ActiveSetResult:
         Active-set rounds (one penalised factorisation each).
     refinements : int
         Refinement steps in total (one penalised solve each).
+    confirmed : bool
+        True if the active set was confirmed (``success`` may still be False
+        when its KKT system was not solved to rounding).
+    exact : bool
+        True if the rounds solved their equality-constrained QPs exactly
+        (:func:`exact_active_set_solve`), False for the penalised refinement.
     """
 
     v: np.ndarray
@@ -51,6 +57,8 @@ class ActiveSetResult:
     success: bool
     rounds: int
     refinements: int
+    confirmed: bool = False
+    exact: bool = False
 
 
 def active_set_solve(grad, apply_all, make_solver, lo, hi, v, lam, act_lo, act_hi, *, sigma: float,
@@ -152,3 +160,152 @@ def active_set_solve(grad, apply_all, make_solver, lo, hi, v, lam, act_lo, act_h
         if len(n_changes) >= 4 and n_changes[-1] > 2 and 2 * n_changes[-1] > n_changes[-4]:
             return ActiveSetResult(v, lam, False, rnd, n_ref)
     return ActiveSetResult(v, lam, False, max_rounds, n_ref)
+
+
+def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_scale: float, tol: float = 1e-9,
+                           max_rounds: int = 20) -> ActiveSetResult | None:
+    """Active-set rounds with *exact* equality-constrained solves, for rows with feedthrough.
+
+    On an active row with ``do_r != 0`` the input of that sample is a state
+    feedback (:func:`._kernels.factor_fixed`): the equality holds to rounding
+    and the multipliers follow from stationarity by one backward recursion
+    (:func:`._kernels.multipliers_fixed`), with no penalty to refine. Long runs
+    of active amplitude rows, where the penalised refinement of
+    :func:`active_set_solve` stalls (``E_A H^-1 E_A'`` is ill-conditioned),
+    are solved this way in one factorisation per round.
+
+    Where the amplitude and the step row of one output are both active at
+    sample ``k`` (a corner), the step row is equivalent to the amplitude row
+    at ``k - 1`` held at ``b_a - b_s L_s / L_a``; that sample is fixed
+    instead, and the multipliers are mapped back (``lam_s = -lam_v L_s / L_a``,
+    ``lam_a += lam_v``; ``L_s / L_a = do_a / do_s``).
+
+    Parameters
+    ----------
+    problem : NoilcProblem
+        The QP (its realisation ``sys``, rows ``co``, ``do`` and ``rows``).
+    grad : callable
+        ``grad(v, w) -> H v + g`` (N,), without the constraint term.
+    lo, hi : ndarray (N, n_rows)
+        Scaled bounds.
+    act_lo, act_hi : ndarray of bool (N, n_rows)
+        Starting guess of the active set.
+    qo, f : ndarray
+        Linear term of the QP on the solver rows (N, 1 + n_rows) and on ``v`` (N,).
+    g_scale : float
+        Gradient scale of the stationarity test.
+    tol : float
+        Feasibility [fraction of the limit] and multiplier-sign tolerance.
+    max_rounds : int
+        Limit on rounds.
+
+    Returns
+    -------
+    ActiveSetResult or None
+        ``None`` when the method does not apply: an active row without
+        feedthrough (an error band), or active rows it cannot place on
+        distinct samples.
+    """
+    from designer.synthesis.noilc import _kernels as kn
+
+    s = problem.sys
+    co, do = problem.co, problem.do
+    n, nr = lo.shape
+    tiny = 1e-12 * max(np.abs(do).max(), 1e-300)
+    usable = np.abs(do[1:]) > tiny
+    rows = problem.rows
+    pair = {}  # step row -> amplitude row of the same output
+    for r, row in enumerate(rows):
+        if row.kind == "step":
+            amp = [q for q, other in enumerate(rows) if other.kind == "amplitude" and other.output == row.output]
+            if amp:
+                pair[r] = amp[0]
+    fin_lo, fin_hi = np.isfinite(lo), np.isfinite(hi)
+    w_stage = problem.stage_weights()
+    kgain, hvv, hsave = np.empty((n, s.n_states)), np.empty(n), np.zeros((n, s.n_states))
+    qo = np.array(qo, float)
+    act_lo, act_hi = act_lo.copy(), act_hi.copy()
+    v = lam = None
+    history = []
+    for rnd in range(1, max_rounds + 1):
+        act = act_lo | act_hi
+        if (act & ~usable[None, :]).any():
+            return None
+        bnd = np.where(act_hi, hi, np.where(act_lo, lo, 0.0))
+        count = act.sum(axis=1)
+        fix = np.full(n, -1, dtype=np.int64)
+        target = np.zeros(n)
+        single = np.flatnonzero(count == 1)
+        r1 = np.argmax(act[single], axis=1)
+        fix[single] = 1 + r1
+        target[single] = bnd[single, r1]
+        double = count == 2
+        corners = []  # (samples, step row, amplitude row)
+        for r_s, r_a in pair.items():
+            ks = np.flatnonzero(double & act[:, r_s] & act[:, r_a])
+            if ks.size:
+                fix[ks] = 1 + r_a
+                target[ks] = bnd[ks, r_a]
+                corners.append((ks, r_s, r_a))
+                double[ks] = False
+        if (count > 2).any() or double.any():
+            return None
+        kept = []
+        for ks, r_s, r_a in corners:
+            if ks[0] == 0:
+                return None
+            # Where sample k - 1 is held already (the amplitude plateau) the step row at k is
+            # implied or infeasible: leave it out, and the feasibility test below decides.
+            held = fix[ks - 1] >= 0
+            act_hi[ks[held], r_s] = act_lo[ks[held], r_s] = False
+            ks = ks[~held]
+            fix[ks - 1] = 1 + r_a
+            target[ks - 1] = bnd[ks, r_a] - bnd[ks, r_s] * do[1 + r_a] / do[1 + r_s]
+            kept.append((ks, r_s, r_a))
+        corners = kept
+        act = act_lo | act_hi
+        kk = np.flatnonzero(fix >= 0)
+        phi = np.zeros(n)
+        phi[kk] = target[kk] / do[fix[kk]]
+        q = qo.copy()
+        q[kk, fix[kk]] = 0.0
+        kn.factor_fixed(s.a, s.blocks, s.b, co, do, w_stage, problem.rho, fix, kgain, hvv, hsave)
+        v, w = kn.solve_fixed(s.a, s.blocks, s.b, co, do, fix, phi, kgain, hvv, hsave, q, f)
+        lam_all, res = kn.multipliers_fixed(s.a, s.blocks, s.b, co, do, fix, grad(v, w))
+        lam = np.ascontiguousarray(lam_all[:, 1:])
+        ev = w[:, 1:]
+        for ks, r_s, r_a in corners:
+            if ks.size and np.abs(ev[ks, r_s] - bnd[ks, r_s]).max() > tol:
+                return None  # the corner equivalence does not hold for these rows
+            lam_v = lam[ks - 1, r_a].copy()
+            lam[ks - 1, r_a] = 0.0
+            lam[ks, r_s] = -lam_v * do[1 + r_a] / do[1 + r_s]
+            lam[ks, r_a] += lam_v
+        lam_tol = tol * max(np.abs(lam).max(), 1e-300)
+        wrong_hi = act_hi & (lam < -lam_tol)
+        wrong_lo = act_lo & (lam > lam_tol)
+        with np.errstate(invalid="ignore"):
+            viol_hi = ~act & fin_hi & (ev > hi + tol)
+            viol_lo = ~act & fin_lo & (ev < lo - tol)
+        if not (wrong_hi.any() or wrong_lo.any() or viol_hi.any() or viol_lo.any()):
+            # Stationarity off the active set, to the rounding of the fixed-input recursion (about
+            # 1e-8 of the gradient through a 2000-sample amplitude plateau); the caller's KKT
+            # certificate has the last word.
+            ok = np.abs(res).max() <= 1e-7 * g_scale
+            # Multipliers of the wrong sign within the tolerance are zero to rounding (weakly active rows).
+            lam = np.where((act_hi & (lam < 0)) | (act_lo & (lam > 0)), 0.0, lam)
+            return ActiveSetResult(v, lam, bool(ok), rnd, 0, confirmed=True, exact=True)
+        changes = int(wrong_hi.sum() + wrong_lo.sum() + viol_hi.sum() + viol_lo.sum())
+        history.append(changes)
+        if len(history) >= 4 and history[-1] >= history[-4]:
+            # No progress in three rounds: rows cycling that these rounds cannot hold together (a
+            # step row needed where the previous sample is held by another row).
+            return ActiveSetResult(v, lam, False, rnd, 0, exact=True)
+        if rnd >= 2 and changes > 0.2 * max(int(act.sum()), 1):
+            # A guess far from the solution (the unconstrained update's violations on a binding
+            # amplitude plateau): primal-dual active-set steps cycle there (measured: 4000-5000
+            # changes per round for 40 rounds); leave it to the interior point.
+            return ActiveSetResult(v, lam, False, rnd, 0, exact=True)
+        act_hi = (act_hi & ~wrong_hi) | viol_hi
+        act_lo = (act_lo & ~wrong_lo) | viol_lo
+    return ActiveSetResult(v, lam, False, max_rounds, 0, exact=True)
