@@ -167,9 +167,9 @@ def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_sc
     """Active-set rounds with *exact* equality-constrained solves, for rows with feedthrough.
 
     On an active row with ``do_r != 0`` the input of that sample is a state
-    feedback (:func:`._kernels.factor_fixed`): the equality holds to rounding
+    feedback (:func:`._fixed.factor_fixed`): the equality holds to rounding
     and the multipliers follow from stationarity by one backward recursion
-    (:func:`._kernels.multipliers_fixed`), with no penalty to refine. Long runs
+    (:func:`._fixed.multipliers_fixed`), with no penalty to refine. Long runs
     of active amplitude rows, where the penalised refinement of
     :func:`active_set_solve` stalls (``E_A H^-1 E_A'`` is ill-conditioned),
     are solved this way in one factorisation per round.
@@ -206,7 +206,7 @@ def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_sc
         feedthrough (an error band), or active rows it cannot place on
         distinct samples.
     """
-    from designer.synthesis.noilc import _kernels as kn
+    from designer.synthesis.noilc import _fixed as kn
 
     s = problem.sys
     co, do = problem.co, problem.do
