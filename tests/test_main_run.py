@@ -97,3 +97,22 @@ def test_quantised_coefficients_reverified_in_closed_loop(two_runs):
         assert cl[v]["max_deviation_tp"] < 1e-3
     md = (two_runs[0] / "report.md").read_text()
     assert "quantised shaped-DOB controller" in md
+
+
+@pytest.mark.slow
+def test_ilc_certificate_says_where_the_largest_error_sits(two_runs):
+    from designer.trajectory import TrajectorySpec, build_trajectory
+
+    s = json.loads((two_runs[0] / "summary.json").read_text())
+    md = (two_runs[0] / "report.md").read_text()
+    row = next(line for line in md.splitlines() if line.startswith("| deterministic ILC: max-error reduction"))
+    m = re.search(r"trial 5: max \\\|e\\\| ([0-9.e+-]+) TP at t = ([0-9.]+) s \((\w+)\); in the writing region "
+                  r"([0-9.e+-]+) TP", row)
+    assert m, row
+    e_max, t, phase, e_writing = float(m[1]), float(m[2]), m[3], float(m[4])
+    # The same numbers as the per-trial norms; the phase is the trajectory's phase at that time.
+    assert e_max == pytest.approx(s["ilc"]["deterministic"]["linf_tp"][4], rel=2e-3)
+    assert e_writing <= e_max
+    tr = build_trajectory(TrajectorySpec(), 1.0 / 26400)
+    t0, t1 = tr.phases[phase]
+    assert t0 - 1e-4 <= t < t1 + 1e-4  # t is printed to 0.1 ms

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from designer.synthesis.noilc._kernels import _atx, _ax, _riccati_step
+from designer.synthesis.noilc._kernels import _atx, _forward, _riccati_step
 
 __all__ = ["factor_fixed", "solve_fixed", "multipliers_fixed"]
 
@@ -90,24 +90,7 @@ def solve_fixed(a, blk, bvec, co, do, fix, phi, kgain, hvv, hsave, qo, f):
                 for o in range(m):
                     t += qo[k, o] * co[o, i]
                 p[i] = t
-    v = np.empty(nt)
-    w = np.empty((nt, m))
-    x = np.zeros(n)
-    xn = np.empty(n)
-    for k in range(nt):
-        s = -kff[k]
-        for i in range(n):
-            s -= kgain[k, i] * x[i]
-        v[k] = s
-        for o in range(m):
-            t = do[o] * s
-            for i in range(n):
-                t += co[o, i] * x[i]
-            w[k, o] = t
-        _ax(a, blk, x, xn)
-        for i in range(n):
-            x[i] = xn[i] + bvec[i] * s
-    return v, w
+    return _forward(a, blk, bvec, co, do, kgain, kff)
 
 
 @njit(cache=True, nogil=True)

@@ -19,8 +19,10 @@ state. With ``w_k = Co x_k + Do v_k`` the kernels compute
 
 Cost per sample: O(n^2 + m n^2) for ``factor``, O(m n) for the others
 (with 1x1/2x2 blocks: :func:`factor_modal`, :func:`solve_modal`; with
-larger small blocks: :func:`factor_ell`, :func:`solve_ell`, about 20 %
-slower at the same ``n``; the generic :func:`factor` loops over the blocks
+larger small blocks: :func:`factor_ell`, :func:`solve_ell`; run on the same
+1x1/2x2 realisations at N = 26 400 (n = 21, 25) the ell solve took 1.7-2.3x
+and the ell factorisation 0.6-1.2x the time of the modal kernels, which is why
+both are kept; the generic :func:`factor` loops over the blocks
 and is O(n^3) per sample for one dense block). Derivation: standard dynamic programming with
 ``V_k(x) = 1/2 x' P_k x + p_k' x``, ``P_N = 0``, ``p_N = 0``.
 """
@@ -265,6 +267,15 @@ def solve(a, blk, bvec, co, do, kgain, hvv, qo, f):
             for o in range(m):
                 t += qo[k, o] * co[o, i]
             p[i] = t
+    return _forward(a, blk, bvec, co, do, kgain, kff)
+
+
+@njit(cache=True, nogil=True)
+def _forward(a, blk, bvec, co, do, kgain, kff):
+    """Forward closed loop ``v_k = -K_k x_k - kff_k`` from zero state: ``(v, w)`` (generic block form)."""
+    n = bvec.size
+    m = do.size
+    nt = kff.size
     v = np.empty(nt)
     w = np.empty((nt, m))
     x = np.zeros(n)

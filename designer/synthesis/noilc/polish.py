@@ -61,6 +61,16 @@ class ActiveSetResult:
     exact: bool = False
 
 
+def _changes(act_lo, act_hi, lam, ev, lo, hi, tol):
+    """``(wrong_hi, wrong_lo, viol_hi, viol_lo)``: active rows whose multiplier has the wrong sign
+    (beyond ``tol`` x the largest) and inactive rows outside their bounds (beyond ``tol``)."""
+    act = act_lo | act_hi
+    lam_tol = tol * max(np.abs(lam).max(), 1e-300)
+    with np.errstate(invalid="ignore"):
+        return (act_hi & (lam < -lam_tol), act_lo & (lam > lam_tol),
+                ~act & np.isfinite(hi) & (ev > hi + tol), ~act & np.isfinite(lo) & (ev < lo - tol))
+
+
 def active_set_solve(grad, apply_all, make_solver, lo, hi, v, lam, act_lo, act_hi, *, sigma: float,
                      g_scale: float, tol: float = 1e-9, max_rounds: int = 8, max_refine: int = 40,
                      loose: float = 1e-7) -> ActiveSetResult:
@@ -101,7 +111,6 @@ def active_set_solve(grad, apply_all, make_solver, lo, hi, v, lam, act_lo, act_h
     v = np.array(v, float)
     lam = np.where(act_lo | act_hi, lam, 0.0)
     n_ref = 0
-    fin_lo, fin_hi = np.isfinite(lo), np.isfinite(hi)
     n_changes = []
     for rnd in range(1, max_rounds + 1):
         act = act_lo | act_hi
@@ -118,12 +127,7 @@ def active_set_solve(grad, apply_all, make_solver, lo, hi, v, lam, act_lo, act_h
                 break
             if err <= loose and not final:
                 # Test the active set before refining to rounding.
-                ev = w[:, 1:]
-                lam_tol = tol * max(np.abs(lam).max(), 1e-300)
-                with np.errstate(invalid="ignore"):
-                    changed = ((act_hi & (lam < -lam_tol)) | (act_lo & (lam > lam_tol))
-                               | (~act & fin_hi & (ev > hi + tol)) | (~act & fin_lo & (ev < lo - tol))).any()
-                if changed:
+                if any(c.any() for c in _changes(act_lo, act_hi, lam, w[:, 1:], lo, hi, tol)):
                     break
                 final = True
             if err < 0.5 * best:
@@ -137,13 +141,7 @@ def active_set_solve(grad, apply_all, make_solver, lo, hi, v, lam, act_lo, act_h
             lam = lam + np.where(act, sigma * (dw[:, 1:] - r_y), 0.0)
             v = v + dv
             w = w + dw
-        ev = apply_all(v)[:, 1:]
-        lam_tol = tol * max(np.abs(lam).max(), 1e-300)
-        wrong_hi = act_hi & (lam < -lam_tol)
-        wrong_lo = act_lo & (lam > lam_tol)
-        with np.errstate(invalid="ignore"):
-            viol_hi = ~act & fin_hi & (ev > hi + tol)
-            viol_lo = ~act & fin_lo & (ev < lo - tol)
+        wrong_hi, wrong_lo, viol_hi, viol_lo = _changes(act_lo, act_hi, lam, apply_all(v)[:, 1:], lo, hi, tol)
         if not (wrong_hi.any() or wrong_lo.any() or viol_hi.any() or viol_lo.any()):
             # Confirmed active set; success only if its KKT system was solved accurately.
             return ActiveSetResult(v, lam, bool(final or best <= 1e-12), rnd, n_ref)
@@ -220,7 +218,6 @@ def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_sc
             amp = [q for q, other in enumerate(rows) if other.kind == "amplitude" and other.output == row.output]
             if amp:
                 pair[r] = amp[0]
-    fin_lo, fin_hi = np.isfinite(lo), np.isfinite(hi)
     w_stage = problem.stage_weights()
     kgain, hvv, hsave = np.empty((n, s.n_states)), np.empty(n), np.zeros((n, s.n_states))
     qo = np.array(qo, float)
@@ -281,12 +278,7 @@ def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_sc
             lam[ks - 1, r_a] = 0.0
             lam[ks, r_s] = -lam_v * do[1 + r_a] / do[1 + r_s]
             lam[ks, r_a] += lam_v
-        lam_tol = tol * max(np.abs(lam).max(), 1e-300)
-        wrong_hi = act_hi & (lam < -lam_tol)
-        wrong_lo = act_lo & (lam > lam_tol)
-        with np.errstate(invalid="ignore"):
-            viol_hi = ~act & fin_hi & (ev > hi + tol)
-            viol_lo = ~act & fin_lo & (ev < lo - tol)
+        wrong_hi, wrong_lo, viol_hi, viol_lo = _changes(act_lo, act_hi, lam, ev, lo, hi, tol)
         if not (wrong_hi.any() or wrong_lo.any() or viol_hi.any() or viol_lo.any()):
             # Stationarity off the active set, to the rounding of the fixed-input recursion (about
             # 1e-8 of the gradient through a 2000-sample amplitude plateau); the caller's KKT
