@@ -136,3 +136,40 @@ def test_long_amplitude_plateau_matches_the_dense_qp(monkeypatch):
         data = (c["y_d"] - out["y"], up.u_next, {"i": out["i"]})
     # Later trials start from the previous active set and are solved by the exact rounds alone.
     assert paths[1:] == ["active-set", "active-set"] and all(exact)
+
+
+def test_band_rows_held_softly_on_top_of_the_exact_plateau(monkeypatch):
+    # Learning from scratch with all three kinds of limit binding (benchmark case: amplitude below the
+    # acceleration plateau, slew, and an error band in the writing region). The band rows have no
+    # feedthrough: the exact rounds hold them by the method of multipliers on top of the exactly
+    # held amplitude run. Checked against the polished dense lifted QP, with the exact path taken.
+    import designer.synthesis.noilc.ipm as ipm
+    import designer.synthesis.noilc.polish as pol
+
+    monkeypatch.setattr(ipm, "_LONG_RUN", 10)
+    calls = []
+    orig = pol.exact_active_set_solve
+
+    def spy(problem, grad, lo, hi, act_lo, act_hi, **kw):
+        res = orig(problem, grad, lo, hi, act_lo, act_hi, **kw)
+        calls.append(res)
+        return res
+
+    monkeypatch.setattr(ipm, "exact_active_set_solve", spy)
+    n = 600
+    c = loop_case(n, standin_loop(), current_frac=0.8, step_frac=0.9, band_frac=0.5)
+    p = noilc_problem(c["model"], c["spec"], band_mask=c["mask"])
+    law, ref_law = StructuredNoilc(p), DenseNoilc(p, polish=True)
+    data = (c["e0"], c["u0"], c["z0"])
+    for _ in range(3):
+        calls.clear()
+        up, ref = law.update(*data), ref_law.update(*data)
+        assert up.kkt.n_active["band:y"] >= 3 and up.kkt.n_active["amplitude:i"] >= 20
+        assert up.kkt.worst <= 1e-6
+        assert np.linalg.norm(up.du - ref.du) <= 1e-6 * np.linalg.norm(ref.du)
+        assert up.objective == pytest.approx(ref.objective, rel=1e-9)
+        # The update came from an exact round that held band rows.
+        assert law.last_active_set is not None and law.last_active_set.exact and law.last_active_set.success
+        assert np.count_nonzero(law.last_active_set.lam[:, 0]) >= 3
+        out = c["model"].simulate(up.u_next)
+        data = (c["y_d"] - out["y"], up.u_next, {"i": out["i"]})

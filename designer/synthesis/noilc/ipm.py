@@ -51,6 +51,10 @@ _STEP_FRACTION = 0.995
 _CERTIFICATE_TOL = 1e-6
 #: Active samples in a row of an amplitude row from which the exact active-set rounds go first.
 _LONG_RUN = 100
+#: Stationarity (x tol) from which a degrading interior point stops. Its active set is identified
+#: only as mu -> 0: stopping at tol (mu 1e-4) left the real loop's band case with a guess of 2000 wrong
+#: rows and a failed polish; at 100 tol (mu 1e-12) the polish confirms it in 1-2 rounds.
+_FLOOR = 100.0
 
 
 def _longest_run(act) -> int:
@@ -136,9 +140,6 @@ class StructuredNoilc:
         e_scale = max([float(h[:, 1 + r] @ h[:, 1 + r]) for r in range(problem.n_rows)] + [1e-300])
         self._kappa = h_scale / e_scale
         self._sigma = 1e6 * self._kappa
-        # Leading samples where a row cannot be moved by the input (its relative degree).
-        tiny = 1e-14 * max(np.abs(h[:, 1:]).max(), 1e-300) if problem.n_rows else 0.0
-        self._fixed = [int(np.argmax(np.abs(h[:, 1 + r]) > tiny)) for r in range(problem.n_rows)]
 
     # ------------------------------------------------------------ kernels
     def _factor(self, weights):
@@ -230,7 +231,7 @@ class StructuredNoilc:
 
     def _drop_fixed_rows(self, lo, hi):
         """Check and remove the rows the input cannot move (``E`` row zero: sample k < relative degree)."""
-        for r, d in enumerate(self._fixed):
+        for r, d in enumerate(self.problem.relative_degrees):
             if d == 0:
                 continue
             bad = np.flatnonzero((lo[:d, r] > 0) | (hi[:d, r] < 0))
@@ -269,7 +270,8 @@ class StructuredNoilc:
             qo[:, 0] = -p.spec.error_weight * target
             zero = np.zeros((p.n_samples, p.n_rows))
             return exact_active_set_solve(p, lambda vv, ww: self._gradient(vv, zero, target, u, ww), lo, hi,
-                                          act_lo, act_hi, qo=qo, f=p.spec.input_weight * u, g_scale=g_scale)
+                                          act_lo, act_hi, qo=qo, f=p.spec.input_weight * u, g_scale=g_scale,
+                                          sigma=self._sigma)
 
         amp = [r for r, row in enumerate(p.rows) if row.kind == "amplitude"]
         long_run = _longest_run((act_lo | act_hi)[:, amp]) >= _LONG_RUN if amp else False
@@ -361,11 +363,12 @@ class StructuredNoilc:
             # Stop when (a) converged (complementarity 1e-3 tol when polishing: the active set must be
             # right), (b) the active set is identified: every row's barrier weight l/s is clearly
             # (100x) above or below kappa, or (c) the rounding floor of the Newton steps is reached
-            # (stationarity degrading as mu -> 0). The active-set polish takes over in every case.
+            # (stationarity degrading as mu -> 0, beyond _FLOOR tol). The active-set polish takes over
+            # in every case.
             rd_min = min(rd_min, rd_rel)
             feasible = rd_rel <= self.tol and rp_rel <= self.tol
             done = feasible and comp_rel <= (1e-3 if self.polish else 1.0) * self.tol
-            floor = rd_rel > max(self.tol, 100.0 * rd_min) and rp_rel <= self.tol and comp_rel <= 1e-2
+            floor = rd_rel > max(_FLOOR * self.tol, 100.0 * rd_min) and rp_rel <= self.tol and comp_rel <= 1e-2
             clear = False
             if self.polish and feasible:
                 ops.barrier(m_lo, m_hi, s_lo, s_hi, l_lo, l_hi, sig)

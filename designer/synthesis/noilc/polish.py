@@ -161,8 +161,9 @@ def active_set_solve(grad, apply_all, make_solver, lo, hi, v, lam, act_lo, act_h
 
 
 def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_scale: float, tol: float = 1e-9,
-                           max_rounds: int = 20) -> ActiveSetResult | None:
-    """Active-set rounds with *exact* equality-constrained solves, for rows with feedthrough.
+                           max_rounds: int = 20, sigma: float | None = None,
+                           max_refine: int = 40) -> ActiveSetResult | None:
+    """Active-set rounds with *exact* equality-constrained solves of the rows with feedthrough.
 
     On an active row with ``do_r != 0`` the input of that sample is a state
     feedback (:func:`._fixed.factor_fixed`): the equality holds to rounding
@@ -171,6 +172,14 @@ def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_sc
     of active amplitude rows, where the penalised refinement of
     :func:`active_set_solve` stalls (``E_A H^-1 E_A'`` is ill-conditioned),
     are solved this way in one factorisation per round.
+
+    The other active rows (the error band, which has no feedthrough, and a
+    second row held at one sample) are held *softly*, on top of the exact
+    ones: penalty ``sigma`` in the same factorisation and the method of
+    multipliers, ``lam <- lam + sigma (E v - b)``, one solve per step, until
+    their residual stops shrinking (measured on the real loop at N = 26 400:
+    4e-13 of the limit in 6 steps with 340-420 band and 90-115 collided
+    rows).
 
     Where the amplitude and the step row of one output are both active at
     sample ``k`` (a corner), the step row is equivalent to the amplitude row
@@ -196,13 +205,17 @@ def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_sc
         Feasibility [fraction of the limit] and multiplier-sign tolerance.
     max_rounds : int
         Limit on rounds.
+    sigma : float, optional
+        Penalty of the soft rows (scaled rows); without it, a guess that
+        needs soft rows is not handled (``None``).
+    max_refine : int
+        Limit on multiplier steps per round.
 
     Returns
     -------
     ActiveSetResult or None
-        ``None`` when the method does not apply: an active row without
-        feedthrough (an error band), or active rows it cannot place on
-        distinct samples.
+        ``None`` when the method does not apply: soft rows without
+        ``sigma``, or a corner at the first sample.
     """
     from designer.synthesis.noilc import _fixed as kn
 
@@ -210,7 +223,6 @@ def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_sc
     co, do = problem.co, problem.do
     n, nr = lo.shape
     tiny = 1e-12 * max(np.abs(do).max(), 1e-300)
-    usable = np.abs(do[1:]) > tiny
     rows = problem.rows
     pair = {}  # step row -> amplitude row of the same output
     for r, row in enumerate(rows):
@@ -218,58 +230,95 @@ def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_sc
             amp = [q for q, other in enumerate(rows) if other.kind == "amplitude" and other.output == row.output]
             if amp:
                 pair[r] = amp[0]
+    # Rows without feedthrough (the error band) are held softly. Holding them exactly would move
+    # each to the sample its relative degree earlier (co A^d x + co A^(d-1) b v) and make the input
+    # a state feedback along a run of band samples, whose closed loop is the zero dynamics of the
+    # loop from r to y: its sampling zeros lie outside the unit circle, and on the real loop the
+    # recursions overflowed within one run (measured: multipliers 1e235).
+    nofeed = np.abs(do[1:]) <= tiny
     w_stage = problem.stage_weights()
     kgain, hvv, hsave = np.empty((n, s.n_states)), np.empty(n), np.zeros((n, s.n_states))
     qo = np.array(qo, float)
+    zero = np.zeros(n)
     act_lo, act_hi = act_lo.copy(), act_hi.copy()
     v = lam = None
     history = []
     for rnd in range(1, max_rounds + 1):
         act = act_lo | act_hi
-        if (act & ~usable[None, :]).any():
-            return None
         bnd = np.where(act_hi, hi, np.where(act_lo, lo, 0.0))
-        count = act.sum(axis=1)
+        held = act & ~nofeed[None, :]
+        # Rows held softly (penalty + multiplier updates): without feedthrough, or meeting another
+        # held row at its sample.
+        soft = act & nofeed[None, :]
         fix = np.full(n, -1, dtype=np.int64)
         target = np.zeros(n)
-        single = np.flatnonzero(count == 1)
-        r1 = np.argmax(act[single], axis=1)
-        fix[single] = 1 + r1
-        target[single] = bnd[single, r1]
-        double = count == 2
         corners = []  # (samples, step row, amplitude row)
         for r_s, r_a in pair.items():
-            ks = np.flatnonzero(double & act[:, r_s] & act[:, r_a])
+            ks = np.flatnonzero(held[:, r_s] & held[:, r_a] & (held.sum(axis=1) == 2))
             if ks.size:
-                fix[ks] = 1 + r_a
-                target[ks] = bnd[ks, r_a]
+                if ks[0] == 0:
+                    return None
+                held[ks, r_s] = False
                 corners.append((ks, r_s, r_a))
-                double[ks] = False
-        if (count > 2).any() or double.any():
-            return None
+        count = held.sum(axis=1)
+        for k in np.flatnonzero(count > 1):
+            cols = np.flatnonzero(held[k])[1:]  # the first one (in row order) is held exactly
+            soft[k, cols] = True
+            held[k, cols] = False
+        ks1 = np.flatnonzero(held.any(axis=1))
+        r1 = np.argmax(held[ks1], axis=1)
+        fix[ks1] = 1 + r1
+        target[ks1] = bnd[ks1, r1]
         kept = []
         for ks, r_s, r_a in corners:
-            if ks[0] == 0:
-                return None
-            # Where sample k - 1 is held already (the amplitude plateau) the step row at k is
-            # implied or infeasible: leave it out, and the feasibility test below decides.
-            held = fix[ks - 1] >= 0
-            act_hi[ks[held], r_s] = act_lo[ks[held], r_s] = False
-            ks = ks[~held]
+            # The step row at k minus its multiple of the amplitude row there is the amplitude at
+            # k - 1: held there (target b_a - b_s L_s / L_a). Where k - 1 holds that amplitude
+            # already (the plateau) it is implied or infeasible: left out, and the feasibility test
+            # below decides; where k - 1 holds another row, it is held softly.
+            by_amp = fix[ks - 1] == 1 + r_a
+            act_hi[ks[by_amp], r_s] = act_lo[ks[by_amp], r_s] = False
+            taken = ~by_amp & (fix[ks - 1] >= 0)
+            soft[ks[taken], r_s] = True
+            ks = ks[~by_amp & ~taken]
             fix[ks - 1] = 1 + r_a
             target[ks - 1] = bnd[ks, r_a] - bnd[ks, r_s] * do[1 + r_a] / do[1 + r_s]
             kept.append((ks, r_s, r_a))
         corners = kept
         act = act_lo | act_hi
+        if soft.any() and sigma is None:
+            return None
         kk = np.flatnonzero(fix >= 0)
         phi = np.zeros(n)
         phi[kk] = target[kk] / do[fix[kk]]
-        q = qo.copy()
-        q[kk, fix[kk]] = 0.0
-        kn.factor_fixed(s.a, s.blocks, s.b, co, do, w_stage, problem.rho, fix, kgain, hvv, hsave)
-        v, w = kn.solve_fixed(s.a, s.blocks, s.b, co, do, fix, phi, kgain, hvv, hsave, q, f)
-        lam_all, res = kn.multipliers_fixed(s.a, s.blocks, s.b, co, do, fix, grad(v, w))
-        lam = np.ascontiguousarray(lam_all[:, 1:])
+        weights = w_stage.copy()
+        weights[:, 1: 1 + nr] = np.where(soft, sigma if sigma is not None else 0.0, 0.0)
+        kn.factor_fixed(s.a, s.blocks, s.b, co, do, weights, problem.rho, fix, kgain, hvv, hsave)
+        # Method of multipliers on the soft rows (none: one exact solve).
+        lam_soft = np.zeros((n, nr))
+        best, stall = np.inf, 0
+        for _ in range(max_refine if soft.any() else 1):
+            q = qo.copy()
+            q[:, 1: 1 + nr] += np.where(soft, lam_soft - (sigma or 0.0) * bnd, 0.0)
+            q[kk, fix[kk]] = 0.0
+            v, w = kn.solve_fixed(s.a, s.blocks, s.b, co, do, fix, phi, kgain, hvv, hsave, q, f)
+            if not soft.any():
+                break
+            r_soft = np.where(soft, w[:, 1: 1 + nr] - bnd, 0.0)
+            lam_soft += sigma * r_soft
+            err = np.abs(r_soft).max()
+            if err <= 1e-14:
+                break
+            if err < 0.5 * best:
+                best, stall = err, 0
+            else:
+                stall += 1
+                if stall >= 2:
+                    break  # rounding floor
+        g0 = grad(v, w)
+        if soft.any():
+            g0 = g0 + problem.adjoint(np.hstack([np.zeros((n, 1)), lam_soft]), zero)
+        lam_all, res = kn.multipliers_fixed(s.a, s.blocks, s.b, co, do, fix, g0)
+        lam = np.ascontiguousarray(lam_all[:, 1:]) + lam_soft
         ev = w[:, 1:]
         for ks, r_s, r_a in corners:
             if ks.size and np.abs(ev[ks, r_s] - bnd[ks, r_s]).max() > tol:
@@ -283,7 +332,7 @@ def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_sc
             # Stationarity off the active set, to the rounding of the fixed-input recursion (about
             # 1e-8 of the gradient through a 2000-sample amplitude plateau); the caller's KKT
             # certificate has the last word.
-            ok = np.abs(res).max() <= 1e-7 * g_scale
+            ok = np.abs(res).max() <= 1e-7 * g_scale and (not soft.any() or best <= 1e-10)
             # Multipliers of the wrong sign within the tolerance are zero to rounding (weakly active rows).
             lam = np.where((act_hi & (lam < 0)) | (act_lo & (lam > 0)), 0.0, lam)
             return ActiveSetResult(v, lam, bool(ok), rnd, 0, confirmed=True, exact=True)

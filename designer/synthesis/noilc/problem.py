@@ -22,6 +22,7 @@ O(N n): targets, bounds, predictions, the objective and the KKT certificate.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -165,6 +166,23 @@ class NoilcProblem:
     def n_rows(self) -> int:
         """Constraint rows per sample."""
         return len(self.rows)
+
+    @cached_property
+    def relative_degrees(self) -> tuple[int, ...]:
+        """Relative degree of each constraint row: the first sample ``d`` at which a unit input at sample 0 moves it.
+
+        Row ``r`` at sample ``k`` depends on ``v_0 .. v_{k-d}`` only (its
+        Markov parameters before ``d`` vanish to 1e-14 of the largest
+        impulse-response sample of all rows): ``d = 0`` for rows with
+        feedthrough (current amplitude, slew), ``d >= 1`` for the error band.
+        """
+        if not self.rows:
+            return ()
+        imp = np.zeros(self.n_samples)
+        imp[0] = 1.0
+        h = np.abs(self.apply(imp)[:, 1:])
+        tiny = 1e-14 * max(float(h.max()), 1e-300)
+        return tuple(int(np.argmax(h[:, r] > tiny)) for r in range(self.n_rows))
 
     @property
     def rho(self) -> float:
