@@ -55,6 +55,8 @@ _LONG_RUN = 100
 #: only as mu -> 0: stopping at tol (mu 1e-4) left the real loop's band case with a guess of 2000 wrong
 #: rows and a failed polish; at 100 tol (mu 1e-12) the polish confirms it in 1-2 rounds.
 _FLOOR = 100.0
+#: Complementarity (relative to the cost) at which nothing is left for the interior point to do.
+_COMP_FLOOR = 1e-12
 
 
 def _longest_run(act) -> int:
@@ -363,12 +365,13 @@ class StructuredNoilc:
             # Stop when (a) converged (complementarity 1e-3 tol when polishing: the active set must be
             # right), (b) the active set is identified: every row's barrier weight l/s is clearly
             # (100x) above or below kappa, or (c) the rounding floor of the Newton steps is reached
-            # (stationarity degrading as mu -> 0, beyond _FLOOR tol). The active-set polish takes over
-            # in every case.
+            # (stationarity degrading as mu -> 0, beyond _FLOOR tol, or stalled above tol with
+            # complementarity at rounding). The active-set polish takes over in every case.
             rd_min = min(rd_min, rd_rel)
             feasible = rd_rel <= self.tol and rp_rel <= self.tol
             done = feasible and comp_rel <= (1e-3 if self.polish else 1.0) * self.tol
-            floor = rd_rel > max(_FLOOR * self.tol, 100.0 * rd_min) and rp_rel <= self.tol and comp_rel <= 1e-2
+            floor = rp_rel <= self.tol and comp_rel <= 1e-2 and (
+                rd_rel > max(_FLOOR * self.tol, 100.0 * rd_min) or comp_rel <= _COMP_FLOOR)
             clear = False
             if self.polish and feasible:
                 ops.barrier(m_lo, m_hi, s_lo, s_hi, l_lo, l_hi, sig)
