@@ -112,14 +112,21 @@ def outer_plant(f_hz, gp, q: Zpk, nominal, shaping=None, notch=None) -> np.ndarr
     shaping, notch : Zpk or Sos, optional
         ``G_s`` (before the plant) and ``N`` (after the PD).
     """
+    return _dob_loop(f_hz, gp, q, nominal, shaping, notch)[0]
+
+
+def _dob_loop(f_hz, gp, q: Zpk, nominal, shaping=None, notch=None):
+    """``(P, S_DOB, Gbar_p)`` on ``f_hz`` [Hz] (:func:`outer_plant`, :func:`dob_sensitivity`), from one
+    evaluation of their common denominator ``1 + Q G_ni^-1 Gbar_p - Q z^-m``."""
     from designer.synthesis.dob import q_times_gni_inv
 
     f = np.asarray(f_hz, float)
     gb = np.asarray(gp, complex) * (shaping.freqresp(f) if shaping is not None else 1.0)
     qg = q_times_gni_inv(q, nominal.gni).freqresp(f)
     qd = q.delay(nominal.delay_total).freqresp(f)
-    p = gb / (1 + qg * gb - qd)
-    return p * notch.freqresp(f) if notch is not None else p
+    den = 1 + qg * gb - qd
+    p = gb / den
+    return (p * notch.freqresp(f) if notch is not None else p), (1 - qd) / den, gb
 
 
 def dob_sensitivity(f_hz, gp, q: Zpk, nominal, shaping=None) -> np.ndarray:
@@ -143,13 +150,7 @@ def dob_sensitivity(f_hz, gp, q: Zpk, nominal, shaping=None) -> np.ndarray:
     shaping : Zpk or Sos, optional
         ``G_s`` before the plant.
     """
-    from designer.synthesis.dob import q_times_gni_inv
-
-    f = np.asarray(f_hz, float)
-    gb = np.asarray(gp, complex) * (shaping.freqresp(f) if shaping is not None else 1.0)
-    qg = q_times_gni_inv(q, nominal.gni).freqresp(f)
-    qd = q.delay(nominal.delay_total).freqresp(f)
-    return (1 - qd) / (1 + qg * gb - qd)
+    return _dob_loop(f_hz, gp, q, nominal, shaping)[1]
 
 
 @dataclass(frozen=True)
@@ -524,10 +525,8 @@ def check_loop(controller, plants, label: str, loop_spec: LoopSpec, dob_spec, re
             poles = np.concatenate([poles, gs.poles])
         f = resonance_grid(1.0, nyq * (1 - 1e-5), loop_spec.grid_points, poles, ts, dob_spec.resonance_points)
         gp = (responses[i] if responses is not None else SchurResponse(p.ss))(f)
-        pside = outer_plant(f, gp, controller.q, controller.nominal, gs, notch)
-        m = loop_margins(f, controller.pd.freqresp(f) * pside,
-                         dob_sensitivity(f, gp, controller.q, controller.nominal, gs))
-        gb = gp * (gs.freqresp(f) if gs is not None else 1.0)
+        pside, s_dob, gb = _dob_loop(f, gp, controller.q, controller.nominal, gs, notch)
+        m = loop_margins(f, controller.pd.freqresp(f) * pside, s_dob)
         sg = np.abs(controller.q.freqresp(f) * (gb / controller.nominal.freqresp(f) - 1))
         k = int(np.argmax(sg))
         out.append(CaseLoop(cid, float(rad), bool(rad < 1.0), m, float(sg[k]), float(f[k])))

@@ -52,8 +52,10 @@ _CERTIFICATE_TOL = 1e-6
 #: Active samples in a row of an amplitude row from which the exact active-set rounds go first.
 _LONG_RUN = 100
 #: Stationarity (x tol) from which a degrading interior point stops. Its active set is identified
-#: only as mu -> 0: stopping at tol (mu 1e-4) left the real loop's band case with a guess of 2000 wrong
-#: rows and a failed polish; at 100 tol (mu 1e-12) the polish confirms it in 1-2 rounds.
+#: only as mu -> 0. Measured on the real loop's band case (benchmark, warm update): stopping at tol
+#: (mu 1.5e-4) gave 714/1734/702 active band/amplitude/slew rows against 384/1490/477 at the optimum,
+#: and the polish failed; with this floor it stopped at iteration 75 (mu 4e-10) and the exact rounds
+#: confirmed the active set in 2 rounds.
 _FLOOR = 100.0
 #: Complementarity (relative to the cost) at which nothing is left for the interior point to do.
 _COMP_FLOOR = 1e-12

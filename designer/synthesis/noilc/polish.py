@@ -177,9 +177,8 @@ def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_sc
     second row held at one sample) are held *softly*, on top of the exact
     ones: penalty ``sigma`` in the same factorisation and the method of
     multipliers, ``lam <- lam + sigma (E v - b)``, one solve per step, until
-    their residual stops shrinking (measured on the real loop at N = 26 400:
-    4e-13 of the limit in 6 steps with 340-420 band and 90-115 collided
-    rows).
+    their residual stops shrinking (measured once on the real loop at
+    N = 26 400, 347 active band rows: 4e-13 of the limit after 6 steps).
 
     Where the amplitude and the step row of one output are both active at
     sample ``k`` (a corner), the step row is equivalent to the amplitude row
@@ -234,7 +233,7 @@ def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_sc
     # each to the sample its relative degree earlier (co A^d x + co A^(d-1) b v) and make the input
     # a state feedback along a run of band samples, whose closed loop is the zero dynamics of the
     # loop from r to y: its sampling zeros lie outside the unit circle, and on the real loop the
-    # recursions overflowed within one run (measured: multipliers 1e235).
+    # multipliers overflowed (measured: KKT complementarity 7e235).
     nofeed = np.abs(do[1:]) <= tiny
     w_stage = problem.stage_weights()
     kgain, hvv, hsave = np.empty((n, s.n_states)), np.empty(n), np.zeros((n, s.n_states))
@@ -260,11 +259,10 @@ def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_sc
                     return None
                 held[ks, r_s] = False
                 corners.append((ks, r_s, r_a))
-        count = held.sum(axis=1)
-        for k in np.flatnonzero(count > 1):
-            cols = np.flatnonzero(held[k])[1:]  # the first one (in row order) is held exactly
-            soft[k, cols] = True
-            held[k, cols] = False
+        # Beyond the first row (in row order) held at a sample, the others are soft.
+        extra = held & (held.sum(axis=1) > 1)[:, None] & (np.arange(nr) != np.argmax(held, axis=1)[:, None])
+        soft |= extra
+        held &= ~extra
         ks1 = np.flatnonzero(held.any(axis=1))
         r1 = np.argmax(held[ks1], axis=1)
         fix[ks1] = 1 + r1
@@ -290,21 +288,22 @@ def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_sc
         kk = np.flatnonzero(fix >= 0)
         phi = np.zeros(n)
         phi[kk] = target[kk] / do[fix[kk]]
+        pen = sigma if soft.any() else 0.0
         weights = w_stage.copy()
-        weights[:, 1: 1 + nr] = np.where(soft, sigma if sigma is not None else 0.0, 0.0)
+        weights[:, 1: 1 + nr] = np.where(soft, pen, 0.0)
         kn.factor_fixed(s.a, s.blocks, s.b, co, do, weights, problem.rho, fix, kgain, hvv, hsave)
         # Method of multipliers on the soft rows (none: one exact solve).
         lam_soft = np.zeros((n, nr))
         best, stall = np.inf, 0
         for _ in range(max_refine if soft.any() else 1):
             q = qo.copy()
-            q[:, 1: 1 + nr] += np.where(soft, lam_soft - (sigma or 0.0) * bnd, 0.0)
+            q[:, 1: 1 + nr] += np.where(soft, lam_soft - pen * bnd, 0.0)
             q[kk, fix[kk]] = 0.0
             v, w = kn.solve_fixed(s.a, s.blocks, s.b, co, do, fix, phi, kgain, hvv, hsave, q, f)
             if not soft.any():
                 break
             r_soft = np.where(soft, w[:, 1: 1 + nr] - bnd, 0.0)
-            lam_soft += sigma * r_soft
+            lam_soft += pen * r_soft
             err = np.abs(r_soft).max()
             if err <= 1e-14:
                 break
