@@ -91,8 +91,8 @@ def test_summary_keys(result):
 def test_zpet_ilc_numbers_are_the_ilc_stage_numbers(result):
     s = result.summary
     det, noisy = s["compare"]["zpet_ilc"]["deterministic"], s["compare"]["zpet_ilc"]["noisy"]
-    assert det["l2_tp"] == s["ilc"]["deterministic"]["l2_tp"][:3]
-    assert det["linf_tp"] == s["ilc"]["deterministic"]["linf_tp"][:3]
+    assert det["l2_tp"] == s["ilc"]["deterministic_deployed"]["l2_tp"][:3]
+    assert det["linf_tp"] == s["ilc"]["deterministic_deployed"]["linf_tp"][:3]
     assert noisy["l2_tp"] == s["ilc"]["noisy"]["l2_tp"][:3]  # realisation set 0 = the ilc stage's
     # every law starts from the same input: the same first trial
     for v in ("noilc", "noilc_constrained"):

@@ -134,3 +134,32 @@ def test_robust_variants_reach_the_reference_and_plain_does_not(ctx):
         assert r[m]["final_l2_tp"] < r["plain"]["final_l2_tp"]
     assert not r["plain"]["within_band"]
     assert 3.5 < ref < 5.0  # the report: 4.18
+
+
+def test_deterministic_study_on_the_nominal_plant_reaches_the_reports_reduction(ctx):
+    import scipy.signal as sig
+
+    from designer.simulation.loop import closed_loop
+
+    s = ctx.output("ilc").summary["ilc"]
+    det, dep = s["deterministic"], s["deterministic_deployed"]
+    assert det["design"] == "nominal"
+    linf, l2 = np.array(det["linf_tp"]), np.array(det["l2_tp"])
+    assert 1 - linf[4] / linf[0] >= 0.8  # report 4.3.1: "more than eighty percent ... after four trials"
+    assert det["max_error_reduction_4_trials"] == pytest.approx(1 - linf[4] / linf[0], rel=1e-12)
+    assert np.all(np.diff(l2) <= 1e-9 * l2[0])
+    assert l2[0] == dep["l2_tp"][0]  # the same first trial (ZPET + shaped DOB) for both designs
+    nd = ctx.data("ilc").nominal_design
+    # L is the inverse of the nominal-plant loop: L T_u = 1 on the certificate's grid of that plant
+    f, tu = next(iter(ctx.data("ilc").case_tu.values()))
+    np.testing.assert_allclose(nd.learning.freqresp(f) * tu, 1.0, atol=1e-6)
+    # one learned trial, predicted independently: e_2 = e_1 - T_u Q L e_1 (eq. 4.6, no disturbances), with T_u
+    # simulated by scipy from the loop's state space
+    setup = dataclasses.replace(ctx.data("ilc").setup, learning=nd.learning, q=nd.q, _cache={})
+    h = run_ilc(setup, 2, "plain", rro_scale=0.0, nonrepeatable=False, keep_stack=2)
+    n = h.stacked_error_tp.size // 2
+    e1, e2 = h.stacked_error_tp[:n], h.stacked_error_tp[n:]
+    tu_ss = closed_loop(ctx.data("plant").discrete.ss, ctx.data("dob").shaped.ss()).select(inputs="r", outputs="y")
+    du = nd.q.apply(nd.learning.apply(e1, pad="zero"), pad="zero")
+    pred = e1 - sig.dlsim((tu_ss.a, tu_ss.b, tu_ss.c, tu_ss.d, tu_ss.ts_s), du)[1][:, 0]
+    assert np.max(np.abs(e2 - pred)) < 1e-6 * np.max(np.abs(e1))

@@ -121,7 +121,8 @@ def zpet_ilc_variant(base, ctx, spec):
     4.12 with ``[ilc] q_betas``. ``L`` is the ``ilc`` stage's for the shaped
     loop when that stage ran, else the ZPET of the loop's own closed loop as
     ``[ilc] learning_model`` says (the full nominal-plant loop, or eq. 3.28's
-    nominal loop, i.e. the feedforward's ZPET).
+    nominal loop, i.e. the feedforward's ZPET), or the loop's two-sided stable
+    inverse.
 
     Parameters
     ----------
@@ -151,6 +152,11 @@ def zpet_ilc_variant(base, ctx, spec):
         learning = zpet_design(full, zspec.zero_radius_max, use_efilter=False,
                                zero_damping_min=zspec.zero_damping_min).zpet
         src = "L = ZPET of the full nominal-plant loop"
+    elif ispec.learning_model == "inverse":
+        from designer.synthesis.stable_inverse import stable_inverse
+
+        learning = stable_inverse(closed_loop_zpk(closed_loop(pss, base.controller.ss()), "r", "y"))
+        src = "L = two-sided stable inverse of the full nominal-plant loop"
     else:
         learning, src = base.zpet.zpet, "L = the feedforward's ZPET"
     if ilc is not None:

@@ -95,6 +95,9 @@ def filter_record(obj, input_unit: str = "", output_unit: str = "", description:
         c = obj.causal
         rec = fir_record(c, obj.preview_samples) if isinstance(c, Fir) else {**sos_record(c),
                                                                            "preview_samples": obj.preview_samples}
+        if obj.anticausal is not None:
+            rec["anticausal"] = {**sos_record(obj.anticausal),
+                                 "applied": "to the time-reversed record, after the causal part (offline only)"}
     elif isinstance(obj, Zpk):
         rec = zpk_record(obj)
     elif isinstance(obj, Sos):

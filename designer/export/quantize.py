@@ -62,6 +62,9 @@ def as_dsp_form(obj) -> tuple[Sos | Fir, int]:
         For a continuous ``Zpk`` or an unsupported type.
     """
     if isinstance(obj, Noncausal):
+        if obj.is_offline:
+            raise SpecError(f"'{obj.name or 'filter'}' has an anticausal part (it runs backwards over a recorded "
+                            f"trial): it is not a real-time DSP filter; its sections are in coefficients.json")
         c = obj.causal
         return (c if isinstance(c, Sos) else Fir(c.taps, c.ts_s, 0, obj.name or c.name)), obj.preview_samples
     if isinstance(obj, Zpk):

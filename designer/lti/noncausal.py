@@ -4,6 +4,13 @@ ZPET feedforward (report eq. 3.30, Fig. 3.17), the E-filter (eq. 3.32) and
 the zero-phase FIR Q filter of ILC (eq. 4.10-4.12) need future samples. They
 are stored as ``H(z) = z^preview * C(z)`` with ``C`` causal, the form a DSP
 implements by feeding the ``preview``-step-advanced reference (Fig. 3.17).
+
+A learning filter works between trials on a whole recorded trial, so it may
+also have a stable *anticausal* IIR part ``A(z^-1)`` (``A`` causal, applied to
+the time-reversed record): ``H(z) = z^preview * C(z) * A(z^-1)``. The stable
+inverse of a non-minimum-phase loop needs it (its unstable zeros become
+anticausal poles); such a filter is offline only and says so
+(:attr:`Noncausal.is_offline`).
 """
 
 from __future__ import annotations
@@ -91,7 +98,7 @@ class Fir:
 
 @dataclass(frozen=True)
 class Noncausal:
-    """``H(z) = z^preview_samples * C(z)`` with a causal part ``C``.
+    """``H(z) = z^preview_samples * C(z) * A(z^-1)``: causal ``C``, optional anticausal ``A``.
 
     Parameters
     ----------
@@ -101,11 +108,16 @@ class Noncausal:
         Advance in samples (``>= 0``).
     name : str
         Optional label.
+    anticausal : Sos or Zpk, optional
+        Stable causal ``A(z)`` applied backwards in time (to the reversed
+        record), i.e. the factor ``A(z^-1)``; ``None`` (default) for the usual
+        finite-preview filter. Its poles must lie inside the unit circle.
     """
 
     causal: object
     preview_samples: int
     name: str = field(default="", compare=False)
+    anticausal: object = None
 
     def __post_init__(self):
         from designer.lti.sos import Sos
@@ -125,38 +137,74 @@ class Noncausal:
         if p != self.preview_samples or p < 0:
             raise SpecError("preview_samples must be a non-negative integer")
         object.__setattr__(self, "preview_samples", p)
+        a = self.anticausal
+        if a is not None:
+            if isinstance(a, Zpk):
+                if a.ts_s is None:
+                    raise SpecError("the anticausal part of a Noncausal filter must be discrete")
+                a = a.to_sos()
+            if not isinstance(a, Sos):
+                raise SpecError(f"anticausal part must be Sos or Zpk, got {type(a).__name__}")
+            check_same_ts(c.ts_s, a.ts_s, "causal and anticausal parts")
+            if a.delay_samples:
+                raise SpecError("the anticausal part carries no delay (give the advance in preview_samples)")
+            if a.max_pole_radius() >= 1.0:
+                raise SpecError(f"the anticausal part must be stable (pole radius {a.max_pole_radius():.6g} >= 1): "
+                                f"run backwards, it would still grow")
+            object.__setattr__(self, "anticausal", a)
 
     @property
     def ts_s(self) -> float:
         """Sample time in seconds."""
         return self.causal.ts_s
 
+    @property
+    def is_offline(self) -> bool:
+        """True if the filter has an anticausal IIR part (needs the whole record, not a preview)."""
+        return self.anticausal is not None
+
     def freqresp(self, f_hz) -> np.ndarray:
-        """Complex response on ``f_hz`` [Hz], preview included."""
+        """Complex response on ``f_hz`` [Hz], preview and anticausal part included."""
         f = check_f_hz(f_hz, self.ts_s)
-        return self.causal.freqresp(f) * np.exp(2j * np.pi * f * self.ts_s * self.preview_samples)
+        h = self.causal.freqresp(f) * np.exp(2j * np.pi * f * self.ts_s * self.preview_samples)
+        if self.anticausal is not None:
+            h = h * np.conj(self.anticausal.freqresp(f))  # A(z^-1) on the unit circle; real coefficients
+        return h
 
     def dcgain(self) -> float:
         """Gain at ``z = 1``."""
-        return self.causal.dcgain()
+        g = self.causal.dcgain()
+        return g * self.anticausal.dcgain() if self.anticausal is not None else g
 
     def apply(self, x, pad: Literal["edge", "zero"] = "edge") -> np.ndarray:
-        """Filter a finite record with the preview (see :func:`apply_with_preview`)."""
-        return apply_with_preview(self.causal, self.preview_samples, x, pad)
+        """Filter a finite record with the preview (see :func:`apply_with_preview`).
+
+        An anticausal part then runs over the reversed record from zero state
+        at the record's end (``pad`` is "zero" for it: nothing after the trial).
+        """
+        y = apply_with_preview(self.causal, self.preview_samples, x, pad)
+        if self.anticausal is not None:
+            y = self.anticausal.filter(y[::-1])[::-1]
+        return y
 
     def then(self, other: "Noncausal") -> "Noncausal":
         """Cascade with another noncausal filter (previews add)."""
-        from designer.lti.sos import Sos
-
         check_same_ts(self.ts_s, other.ts_s, "noncausal filters")
-        a, b = self.causal, other.causal
-        if isinstance(a, Fir) and isinstance(b, Fir):
-            c = a * b
-        else:
-            sa = a if isinstance(a, Sos) else _fir_to_sos(a)
-            sb = b if isinstance(b, Sos) else _fir_to_sos(b)
-            c = Sos(np.vstack([sa.sections, sb.sections]), sa.ts_s, sa.delay_samples + sb.delay_samples)
-        return Noncausal(c, self.preview_samples + other.preview_samples)
+        c = _cascade(self.causal, other.causal)
+        anti = [x for x in (self.anticausal, other.anticausal) if x is not None]
+        return Noncausal(c, self.preview_samples + other.preview_samples,
+                         anticausal=_cascade(*anti) if len(anti) == 2 else (anti[0] if anti else None))
+
+
+def _cascade(a, b):
+    """Product of two causal parts (FIR * FIR stays FIR, otherwise SOS)."""
+    from designer.lti.sos import Sos
+
+    if isinstance(a, Fir) and isinstance(b, Fir):
+        return a * b
+    sa = a if isinstance(a, Sos) else _fir_to_sos(a)
+    sb = b if isinstance(b, Sos) else _fir_to_sos(b)
+    return Sos(np.vstack([sa.sections, sb.sections]), sa.ts_s, sa.delay_samples + sb.delay_samples)
 
 
 def _fir_to_sos(fir: Fir):

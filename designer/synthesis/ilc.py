@@ -61,8 +61,14 @@ class IlcSpec:
     convergence_margin: float = param(0.05, doc="normalised convergence margin required", min=0.0, lt=1.0)
     rro_boost: float = param(10.0, doc="scale of nu in the enhanced-repetitive case (Fig. 4.13)", min=0.0)
     use_q: bool = param(True, doc="apply Q_ILC (false: Q = 1, to show what the certificate catches)")
-    learning_model: Literal["full", "nominal"] = param(
-        "full", doc="L = ZPET of the full nominal-plant closed loop, or of eq. 3.28's nominal loop (the report)")
+    learning_model: Literal["full", "nominal", "inverse"] = param(
+        "full", doc="L = ZPET of the full nominal-plant closed loop, of eq. 3.28's nominal loop (the report), or the "
+                    "two-sided stable inverse of the full nominal-plant loop (offline; L T_u = 1 for that plant)")
+    deterministic_design: Literal["nominal", "deployed"] = param(
+        "nominal", doc="design of the deterministic study (Fig. 4.9, 4.10), the report's disturbance-free nominal "
+                       "plant: 'nominal' = L the stable inverse of the nominal-plant loop and the widest Q_ILC "
+                       "certifying that plant; 'deployed' = the L and Q of the noisy and chapter-5 studies (both "
+                       "are run and reported)")
     growth_tolerance: float = param(
         1e-3, doc="largest per-trial growth factor - 1 allowed for any component (perturbed cases)", min=0.0)
     certify_set: Literal["perturbed", "nominal"] = param(

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -25,11 +25,82 @@ class IlcData:
     certificate: object
     q_design: object | None
     case_tu: dict
+    nominal_design: object | None = None
 
     def export_filters(self) -> dict:
-        """Learning filters for the C header."""
-        return {"q_ilc": self.q, "learning": self.learning}
+        """Learning filters for the C header (an offline, two-sided L is in ``coefficients.json`` only)."""
+        out = {"q_ilc": self.q}
+        if not getattr(self.learning, "is_offline", False):
+            out["learning"] = self.learning
+        return out
 
+
+@dataclass(frozen=True)
+class NominalDesign:
+    """The deterministic study's design for the nominal plant (report Fig. 4.9, 4.10).
+
+    ``learning`` is the two-sided stable inverse of the full nominal-plant
+    loop (``L T_u = 1`` for that plant), ``q`` the widest eq. 4.12 filter
+    certifying that plant, ``certificate`` its eq. 4.9 check on every case,
+    ``peak_f_hz`` the frequency of the largest ``|1 - Q L T_u|`` of every
+    stable case that fails [Hz].
+    """
+
+    learning: object
+    betas: tuple
+    q: object
+    bandwidth_hz: float
+    certificate: object
+    peak_f_hz: tuple
+
+
+def _nominal_design(full, nominal_cases: dict, cases: dict, spec, ts: float):
+    """:class:`NominalDesign` for the nominal plant, or a string saying why there is none."""
+    from designer.errors import InfeasibleDesignError
+    from designer.synthesis.ilc import convergence_certificate, optimize_q_betas, q_ilc, q_ilc_response
+    from designer.synthesis.stable_inverse import stable_inverse
+
+    try:
+        learning = stable_inverse(full)
+        qd = optimize_q_betas(learning.freqresp, nominal_cases, ts, spec.convergence_margin, spec.growth_tolerance,
+                              spec.max_zero_pairs, certified_set="nominal")
+    except InfeasibleDesignError as exc:
+        return f"no nominal-plant design: {exc}"
+    q_fn = lambda f: q_ilc_response(qd.betas, f, ts)  # noqa: E731
+    cert = convergence_certificate(q_fn, learning.freqresp, cases, spec.convergence_margin, spec.growth_tolerance)
+    peaks = tuple(float(f[np.argmax(np.abs(1 - q_fn(f) * learning.freqresp(f) * tu))])
+                  for cid, pair in cases.items() if pair is not None and not cert.case_passed(cid)
+                  for f, tu in (pair,))
+    return NominalDesign(learning, tuple(qd.betas), q_ilc(qd.betas, ts), qd.bandwidth_hz, cert, peaks)
+
+
+
+_LEARNING_TEXT = {
+    "full": ("L = G_ZPET of the full nominal-plant closed loop (beyond the report, whose eq. 3.28 nominal loop has "
+             "two extra delays, so L T_u leads the true loop and Re(L T_u) < 0 above about 5 kHz)"),
+    "nominal": "L = G_ZPET of the nominal closed loop (report 4.2.1)",
+    "inverse": ("L = two-sided stable inverse of the full nominal-plant closed loop (beyond the report: zeros inside "
+                "the unit circle inverted causally, zeros outside anticausally over the recorded trial; "
+                "L T_u = 1 for the nominal plant)"),
+}
+
+
+def _deterministic_text(nom, det, det_dep, det_label: str, red4: float, red4_dep: float, k4: int) -> str:
+    """What the deterministic study ran, beside the deployed design's result."""
+    head = (f"Deterministic study (Fig. 4.9, 4.10: nominal plant, no disturbances): {det_label}. Max-error reduction "
+            f"after {k4} trials {red4:.1%} (linf {det.linf_tp[0]:.4g} -> {det.linf_tp[k4]:.4g} TP).")
+    if not isinstance(nom, NominalDesign):
+        return head
+    c = nom.certificate
+    pk = np.round(np.sort(nom.peak_f_hz), -1)
+    where = (f"; the largest |1 - Q L T_u| of the {pk.size} failing stable cases sits at "
+             + ", ".join(f"{x:.0f}" for x in np.unique(pk)) + " Hz") if pk.size else ""
+    return (head + f" This design certifies {c.cases_passed}/{c.cases_total} plant cases (eq. 4.9){where}. The "
+            f"perturbed models move the modes (the 3 kHz and 5 kHz modes by 5 %, with their sign flipped in half "
+            f"of them), where L T_u = 1 of the nominal plant no longer holds. The deployed design (certified for the perturbed set, used by the noisy and "
+            f"chapter-5 studies) reduces the max error by {red4_dep:.1%} after {k4} trials "
+            f"(linf {det_dep.linf_tp[0]:.4g} -> {det_dep.linf_tp[k4]:.4g} TP): its Q_ILC must stay below those "
+            f"modes, and the first trial's error after the acceleration steps rings them.")
 
 
 def _max_error_note(det, tr, k: int) -> str:
@@ -44,10 +115,13 @@ def _max_error_note(det, tr, k: int) -> str:
     w = float(np.abs(e[tr.writing_mask]).max())
     note = (f"trial {k + 1}: max |e| {abs(e[i]):.3g} TP at t = {t:.4f} s ({phase}); in the writing region "
             f"{w:.3g} TP")
-    if phase != "writing" and tr.spec.ramp_s == 0.0:
+    names = list(tr.phases)
+    after_writing = "writing" in names and phase in names and names.index(phase) > names.index("writing")
+    if after_writing and tr.spec.ramp_s == 0.0:
         note += ("; the acceleration steps after the writing region ring modes beyond Q_ILC's bandwidth "
                  "(trajectory.ramp_s makes them jerk limited)")
     return note
+
 
 def _case_responses(plant, ctrl, ts_s: float, n_log: int = 2500) -> tuple[dict, dict]:
     """True ``T_u`` (r -> y) of every plant case, each on a grid refined around its resonances."""
@@ -77,6 +151,7 @@ def run(ctx) -> StageOutput:
     from designer.simulation.engine import LoopSimulator
     from designer.simulation.loop import closed_loop, passthrough_controller
     from designer.simulation.trials import TrialSetup, run_ilc, theorem41_check
+    from designer.synthesis.stable_inverse import stable_inverse
     from designer.synthesis.zpet import closed_loop_zpk, zpet_design
     from designer.synthesis.ilc import (convergence_certificate, lifted_convergence_norm, optimize_q_betas,
                                         q_bandwidth_hz, q_ilc, q_ilc_response)
@@ -92,11 +167,13 @@ def run(ctx) -> StageOutput:
     ctrl = dob.shaped
     pss = plant.discrete.ss
     zspec = prob.section("zpet")
+    full = closed_loop_zpk(closed_loop(pss, ctrl.ss()), "r", "y")
     if spec.learning_model == "full":
         # ZPET of the full nominal-plant loop: L T_u is zero phase for the nominal plant at every frequency
-        full = closed_loop_zpk(closed_loop(pss, ctrl.ss()), "r", "y")
         learning = zpet_design(full, zspec.zero_radius_max, use_efilter=False,
                                zero_damping_min=zspec.zero_damping_min).zpet
+    elif spec.learning_model == "inverse":
+        learning = stable_inverse(full)
     else:
         learning = sp.zpet_shaped.zpet  # L = G_ZPET of eq. 3.28 (report 4.2.1)
     cases, tu_ss = _case_responses(plant, ctrl, ts)
@@ -147,21 +224,31 @@ def run(ctx) -> StageOutput:
     th = theorem41_check(setup)
 
     # ---- studies
-    task = ctx.progress.task(spec.trials + 2 * spec.noisy_trials, "ILC trials")
-    det = run_ilc(setup, spec.trials, "plain", rro_scale=0.0, nonrepeatable=False, keep_stack=spec.trials,
-                  progress=task)
+    nom = _nominal_design(full, nominal_cases, cases, spec, ts) if spec.deterministic_design == "nominal" else None
+    task = ctx.progress.task((2 if isinstance(nom, NominalDesign) else 1) * spec.trials + 2 * spec.noisy_trials,
+                             "ILC trials")
+    det_dep = run_ilc(setup, spec.trials, "plain", rro_scale=0.0, nonrepeatable=False, keep_stack=spec.trials,
+                      progress=task)
+    det = det_dep
+    if isinstance(nom, NominalDesign):
+        det = run_ilc(replace(setup, learning=nom.learning, q=nom.q, _cache={}), spec.trials, "plain", rro_scale=0.0,
+                      nonrepeatable=False, keep_stack=spec.trials, progress=task)
+        det_label = (f"L = two-sided stable inverse of the full nominal-plant loop, Q_ILC certified on the nominal "
+                     f"plant ({nom.bandwidth_hz:.0f} Hz)")
+    else:
+        det_label = "the deployed L and Q_ILC" + (f" ({nom})" if nom else "")
     noisy = run_ilc(setup, spec.noisy_trials, "plain", progress=task)
     boost = run_ilc(setup, spec.noisy_trials, "plain", rro_scale=spec.rro_boost, progress=task)
     none_boost = run_ilc(setup, 1, "none", rro_scale=spec.rro_boost)
     l2d = det.l2_tp
     monotone = bool(np.all(np.diff(l2d) <= 1e-9 * l2d[0]))
-    red4 = 1 - det.linf_tp[min(4, spec.trials - 1)] / det.linf_tp[0]
+    k4 = min(4, spec.trials - 1)
+    red4 = 1 - det.linf_tp[k4] / det.linf_tp[0]
+    red4_dep = 1 - det_dep.linf_tp[k4] / det_dep.linf_tp[0]
 
     # ---- report
     blocks = [Text(
-        ("L = G_ZPET of the full nominal-plant closed loop (beyond the report, whose eq. 3.28 nominal loop has "
-         "two extra delays, so L T_u leads the true loop and Re(L T_u) < 0 above about 5 kHz)"
-         if spec.learning_model == "full" else "L = G_ZPET of the nominal closed loop (report 4.2.1)")
+        _LEARNING_TEXT[spec.learning_model]
         + f"; Q_ILC = eq. 4.12 with {len(betas)} zero pairs, b = {[round(b, 4) for b in betas]} (bandwidth "
           f"{q_bandwidth_hz(betas, ts) if betas else float('nan'):.0f} Hz"
         + (f"; the widest Q_ILC certifying the {qdes.certified_set} set among {qdes.n_evaluated} zero placements; "
@@ -176,6 +263,7 @@ def run(ctx) -> StageOutput:
           f"simulated trials to {th.max_rel_residual:.1e} of the error ({th.residual_vs_reference:.1e} of the "
           f"positions); a 10x larger nu changes the propagation by {th.nu_rel_effect:.1e} (rejected perfectly). "
           "Norms: true error y_d - (y + d) over all samples of a trial, in TP.")]
+    blocks.append(Text(_deterministic_text(nom, det, det_dep, det_label, red4, red4_dep, k4)))
     f = np.linspace(1, 0.5 / ts, 2000)
     fig, ax = figure(1, 2, width_in=9.5, height_in=3.6)
     if betas:
@@ -198,10 +286,14 @@ def run(ctx) -> StageOutput:
     k = np.arange(1, spec.trials + 1)
     ax[1, 0].semilogy(k, det.l2_tp, "o-", label="l2")
     ax[1, 0].semilogy(k, det.linf_tp, "s-", label="linf")
+    if det is not det_dep:
+        ax[1, 0].semilogy(k, det_dep.l2_tp, "o--", color="0.5", ms=3, label="l2, deployed design")
+        ax[1, 0].semilogy(k, det_dep.linf_tp, "s--", color="0.7", ms=3, label="linf, deployed design")
     ax[1, 0].set_xlabel("trial")
-    ax[1, 0].legend(fontsize=8)
+    ax[1, 0].set_ylabel("norm [TP]")
+    ax[1, 0].legend(fontsize=7)
     blocks.append(to_block(fig, "ilc_deterministic", "Deterministic ILC: stacked errors of the trials and their "
-                                                     "norms (report Fig. 4.9, 4.10)."))
+                                                     "norms (report Fig. 4.9, 4.10); dashed: the deployed design."))
     fig, ax = figure(1, 2, width_in=9.5, height_in=3.6)
     for e, lab in ((noisy.first_error_tp, "trial 1"), (noisy.last_error_tp, f"trial {spec.noisy_trials}")):
         fw, pw = sig.welch(e, 1 / ts, nperseg=4096)
@@ -218,8 +310,10 @@ def run(ctx) -> StageOutput:
     blocks.append(to_block(fig, "ilc_noisy", "Noisy ILC: error spectra of the first and last trial (report Fig. "
                                              "4.11) and linf norms per trial with the NSS profile and with nu "
                                              "enlarged (Fig. 4.12, 4.13)."))
-    alt = _alternatives(setup, spec, ts, cases, nominal_id, learning, sp.zpet_shaped.zpet, betas, cert,
-                        min(spec.trials, 8))
+    l_full = learning if spec.learning_model == "full" else zpet_design(
+        full, zspec.zero_radius_max, use_efilter=False, zero_damping_min=zspec.zero_damping_min).zpet
+    alt = _alternatives(setup, spec, ts, cases, nominal_id, l_full, sp.zpet_shaped.zpet, betas, cert,
+                        min(spec.trials, 8), nom.learning if isinstance(nom, NominalDesign) else None)
     blocks.append(Table(("learning filter L", "Q_ILC certified on", "Q bandwidth [Hz]", "cases certified",
                          "max-error reduction after 4 trials", f"after {min(spec.trials, 8)} trials"),
                         tuple(alt), "Deterministic ILC with other choices of L and Q (same loop and reference): "
@@ -239,13 +333,21 @@ def run(ctx) -> StageOutput:
         Certificate("Theorem 4.1 identity (eq. 4.6) on simulated trials", th.residual_vs_reference < 1e-12,
                     f"{th.residual_vs_reference:.1e} of |y_d|", "< 1e-12"),
         Certificate("deterministic ILC: l2 norm decreases monotonically", monotone,
-                    " ".join(f"{x:.3g}" for x in l2d[:6]) + " ...", "non-increasing"),
+                    " ".join(f"{x:.3g}" for x in l2d[:6]) + " ...", "non-increasing", det_label),
         Certificate("deterministic ILC: max-error reduction after 4 trials", red4 >= 0.8, f"{red4:.1%}", ">= 80 %",
-                    _max_error_note(det, tr, min(4, spec.trials - 1))),
+                    f"{det_label}; " * (det is not det_dep) + _max_error_note(det, tr, k4)
+                    + (f"; deployed design {red4_dep:.1%}" if det is not det_dep else "")),
     ]
     summary = {"ilc": {
         "deterministic": {"l2_tp": det.l2_tp.tolist(), "linf_tp": det.linf_tp.tolist(),
-                          "max_error_reduction_4_trials": red4, "monotone_l2": monotone},
+                          "max_error_reduction_4_trials": red4, "monotone_l2": monotone,
+                          "design": "nominal" if det is not det_dep else "deployed", "design_description": det_label,
+                          **({"q_betas": list(nom.betas), "q_bandwidth_hz": nom.bandwidth_hz,
+                              "cases_passed": nom.certificate.cases_passed,
+                              "cases_total": nom.certificate.cases_total} if det is not det_dep else {})},
+        "deterministic_deployed": {"l2_tp": det_dep.l2_tp.tolist(), "linf_tp": det_dep.linf_tp.tolist(),
+                                   "max_error_reduction_4_trials": red4_dep,
+                                   "monotone_l2": bool(np.all(np.diff(det_dep.l2_tp) <= 1e-9 * det_dep.l2_tp[0]))},
         "noisy": {"l2_tp": noisy.l2_tp.tolist(), "linf_tp": noisy.linf_tp.tolist()},
         "noisy_rro_boost": {"rro_scale": spec.rro_boost, "l2_tp": boost.l2_tp.tolist(),
                             "linf_tp": boost.linf_tp.tolist(), "no_learning_l2_tp": float(none_boost.l2_tp[0])},
@@ -268,7 +370,8 @@ def run(ctx) -> StageOutput:
                                         "ts_s": ts, "shape": [int(noisy.u_last_track.size)],
                                         "description": f"loop input of trial {spec.noisy_trials} of the noisy study"}}}
     published = [
-        ("deterministic ILC max-error reduction after 4 trials", "> 80 %", f"{red4:.1%}", ""),
+        ("deterministic ILC max-error reduction after 4 trials", "> 80 %", f"{red4:.1%}",
+         det_label + (f"; the deployed design: {red4_dep:.1%}" if det is not det_dep else "")),
         ("deterministic ILC l2 norm", "monotone decrease", "monotone" if monotone else "NOT monotone", ""),
         ("noisy ILC, linf trial 1 -> 30 [TP]", "little change (noise dominates)",
          f"{noisy.linf_tp[0]:.3f} -> {noisy.linf_tp[-1]:.3f}", ""),
@@ -278,13 +381,13 @@ def run(ctx) -> StageOutput:
     return StageOutput(
         summary=summary, coefficients=coeffs, arrays={"ilc_learned_input_track": noisy.u_last_track},
         section=ReportSection(TITLE, tuple(blocks)), certificates=certs, published=published,
-        data=IlcData(setup, q, learning, cert, qdes, cases),
+        data=IlcData(setup, q, learning, cert, qdes, cases, nom if isinstance(nom, NominalDesign) else None),
         headline=[f"ILC: convergence {cert.cases_passed}/{cert.cases_total} cases (nominal margin "
                   f"{cert.case_margin[nominal_id]:.3f}); deterministic linf "
                   f"{det.linf_tp[0]:.3g} -> {det.linf_tp[-1]:.2e} TP in {spec.trials} trials"])
 
 
-def _alternatives(setup, spec, ts, cases, nominal_id, l_full, l_nominal, betas, cert, n_trials):
+def _alternatives(setup, spec, ts, cases, nominal_id, l_full, l_nominal, betas, cert, n_trials, l_inverse=None):
     """Rows of the learning-filter comparison table (deterministic ILC, measured)."""
     from dataclasses import replace
 
@@ -301,12 +404,15 @@ def _alternatives(setup, spec, ts, cases, nominal_id, l_full, l_nominal, betas, 
         return c, red(4), red(n_trials - 1)
 
     rows = []
-    first = spec.learning_model == "full"
-    used_label = "ZPET of the full loop" if first else "ZPET of eq. 3.28"
+    used_label = {"full": "ZPET of the full loop", "nominal": "ZPET of eq. 3.28",
+                  "inverse": "stable inverse of the full loop"}[spec.learning_model]
     c0, r4, rn = measure(setup.learning, betas)
     rows.append((used_label, "as chosen", round(q_bandwidth_hz(betas, ts)) if betas else "-",
                  f"{c0.cases_passed}/{c0.cases_total}", f"{r4:.0%}", f"{rn:.0%}"))
-    for label, learning in (("ZPET of the full loop", l_full), ("ZPET of eq. 3.28 (report)", l_nominal)):
+    others = [("ZPET of the full loop", l_full), ("ZPET of eq. 3.28 (report)", l_nominal)]
+    if l_inverse is not None:
+        others.append(("two-sided stable inverse of the full loop", l_inverse))
+    for label, learning in others:
         try:
             qd = optimize_q_betas(learning.freqresp, {nominal_id: cases[nominal_id]}, ts, spec.convergence_margin,
                                   spec.growth_tolerance, spec.max_zero_pairs, certified_set="nominal")
