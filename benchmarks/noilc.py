@@ -361,12 +361,18 @@ def main(argv=None) -> int:
     stage = _stage_timings(args.stage) if args.stage else None
     if stage:
         print(f"\nthe noilc_compare stage of {args.stage} (real loop, {stage['model_states']} states, "
-              f"N = {stage['n_samples']} per trial (the pre-roll sets the initial state), every update of every study):")
+              f"N = {stage['n_samples']} per trial (the pre-roll sets the initial state); deterministic and noisy "
+              f"studies, and apart the robustness study (learning on the nominal model from perturbed plants' "
+              f"trials):")
         for name in ("noilc", "noilc_constrained"):
             t = stage["timings"].get(name)
             if t:
+                rob = t.get("robust")
                 print(f"  {name:18}: {t['updates']} updates, median {_fmt_t(t['update_ms_median'] / 1e3)}, "
-                      f"max {_fmt_t(t['update_ms_max'] / 1e3)}")
+                      f"max {_fmt_t(t['update_ms_max'] / 1e3)}"
+                      + (f"; robustness study {rob['updates']} updates, median "
+                         f"{_fmt_t(rob['update_ms_median'] / 1e3)}, max {_fmt_t(rob['update_ms_max'] / 1e3)}"
+                         if rob else ""))
     if args.json:
         Path(args.json).write_text(json.dumps({"load_average": [load0, load1], "records": recs, "stage": stage},
                                               indent=2))

@@ -66,10 +66,11 @@ def _dense_kkt(case, du, lam):
         assert np.all(lr[~m] == 0)
         res = res + e.T @ lr
         viol = max(viol, np.max(np.maximum(lo - ev, ev - hi)[m]))
-        comp = max(comp, np.max(np.where(lr > 0, lr * (hi - ev), -lr * (ev - lo))[m]))
+        comp += float(np.sum(np.where(lr > 0, lr * (hi - ev), -lr * (ev - lo))[m]))  # the duality gap
         n_act += int(np.sum(np.minimum(hi - ev, ev - lo)[m] <= 1e-6))
     stat = np.abs(res).max() / (np.abs(hess @ du).max() + np.abs(grad).max())
-    return stat, viol, comp, n_act
+    j = float(du @ hess @ du + 2 * grad @ du)
+    return stat, viol, comp / max(1.0, abs(j)), n_act
 
 
 def test_every_kind_of_constraint_is_active(solutions):
@@ -100,10 +101,20 @@ def test_kkt_conditions_hold(case, solutions, name):
     tol = 1e-7 if name == "clarabel" else 1e-10
     assert stat <= tol
     assert viol <= (1e-7 if name == "clarabel" else 1e-10)  # fraction of the limit
-    assert comp <= tol * max(1.0, up.objective)
+    assert comp <= tol
     assert n_act >= 3
     # The solver-independent certificate in the record says the same.
     assert up.kkt.stationarity <= tol and up.kkt.primal_violation <= max(tol, 1e-7)
+    assert up.kkt.complementarity <= tol
+
+
+def test_certificate_complementarity_is_the_duality_gap(case, solutions):
+    # Raw Clarabel stops with small products on many rows: the record's complementarity must be their sum
+    # (the gap, from dense lifted matrices here), not the largest one
+    up = solutions["clarabel"]
+    _, _, gap, _ = _dense_kkt(case, np.asarray(up.du), np.asarray(up.multipliers))
+    assert gap > 0
+    assert up.kkt.complementarity == pytest.approx(gap, rel=1e-6)
 
 
 def test_unconstrained_update_violates_the_limits(case, solutions):

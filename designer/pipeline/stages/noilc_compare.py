@@ -361,6 +361,9 @@ def run(ctx) -> StageOutput:
             rec["max_current_step_a"] = float(det[v].di_max_a[-1])
         rec["update_cost"] = _cost(runs_all)
         timings[v] = _timing(runs_all)
+        rob_runs = [robust[c][v] for c in robust if robust[c].get("stable") and v in robust[c]]
+        if rob_runs:  # learning on the nominal model from a perturbed plant's trials: timed apart
+            timings[v]["robust"] = _timing(rob_runs)
         if robust:
             rr = {}
             for cid, rc in robust.items():

@@ -281,7 +281,10 @@ class StructuredNoilc:
         long_run = _longest_run((act_lo | act_hi)[:, amp]) >= _LONG_RUN if amp else False
         first, second = (exact, penalised) if long_run else (penalised, exact)
         res = first()
-        if (res is None or not res.success) and (long_run or fallback):
+        # After failed exact rounds on a long plateau the penalised ones stall there (measured: they
+        # never rescued one, on the benchmark's band case or in the comparison stage); only an exact
+        # solve that does not apply (None) hands over to them.
+        if (res is None or (not res.success and not long_run)) and (long_run or fallback):
             alt = second()
             if alt is not None and (alt.success or res is None):
                 res = alt
@@ -340,9 +343,14 @@ class StructuredNoilc:
         ev = np.ascontiguousarray(w[:, 1:])
         s_lo = np.where(m_lo > 0, np.maximum(ev - lo0, 1.0), 1.0)
         s_hi = np.where(m_hi > 0, np.maximum(hi0 - ev, 1.0), 1.0)
-        # Start: slacks at least 1 (a full limit), multipliers 100 kappa (barrier curvature l/s about
-        # 100 times that of H along each row; measured 9-10 iterations at N = 26 400).
-        lam0 = 100.0 * self._kappa
+        # Start: slacks at least 1 (a full limit), multipliers at the polish penalty sigma = 1e6 kappa
+        # (barrier curvature l/s about 1e6 times that of H along each row). The real loop's optimal
+        # multipliers are that large (band case: up to about 2e7 kappa on the amplitude rows); from
+        # 100 kappa the iterate jammed at step lengths 0.002-0.03 while they grew (measured on the
+        # benchmark's band case, real loop, N = 26 400: 81 iterations from 100 kappa, 23 from 1e5,
+        # 16 from 1e6, 15 from 1e7 kappa; current limits only: 85 -> 15; stand-in loop: 9 -> 11, its
+        # noisy updates 13-14 -> 17-18).
+        lam0 = self._sigma
         l_lo, l_hi = lam0 * m_lo, lam0 * m_hi
         r_lo, r_hi = np.zeros((n, nr)), np.zeros((n, nr))
         ds_lo, ds_hi, dl_lo, dl_hi = (np.zeros((n, nr)) for _ in range(4))

@@ -161,8 +161,8 @@ def active_set_solve(grad, apply_all, make_solver, lo, hi, v, lam, act_lo, act_h
 
 
 def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_scale: float, tol: float = 1e-9,
-                           max_rounds: int = 20, sigma: float | None = None,
-                           max_refine: int = 40) -> ActiveSetResult | None:
+                           max_rounds: int = 20, sigma: float | None = None, max_refine: int = 40,
+                           loose: float = 1e-7) -> ActiveSetResult | None:
     """Active-set rounds with *exact* equality-constrained solves of the rows with feedthrough.
 
     On an active row with ``do_r != 0`` the input of that sample is a state
@@ -209,6 +209,9 @@ def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_sc
         needs soft rows is not handled (``None``).
     max_refine : int
         Limit on multiplier steps per round.
+    loose : float
+        Soft-row residual [fraction of the limit] at which a round tests its
+        active set; it refines to rounding only when the set holds.
 
     Returns
     -------
@@ -292,41 +295,59 @@ def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_sc
         weights = w_stage.copy()
         weights[:, 1: 1 + nr] = np.where(soft, pen, 0.0)
         kn.factor_fixed(s.a, s.blocks, s.b, co, do, weights, problem.rho, fix, kgain, hvv, hsave)
-        # Method of multipliers on the soft rows (none: one exact solve).
+        # Method of multipliers on the soft rows (none: one exact solve): first to ``loose``, where the
+        # active set is tested; refined to rounding only if it holds (a failing round wastes no solves).
         lam_soft = np.zeros((n, nr))
-        best, stall = np.inf, 0
-        for _ in range(max_refine if soft.any() else 1):
-            q = qo.copy()
-            q[:, 1: 1 + nr] += np.where(soft, lam_soft - pen * bnd, 0.0)
-            q[kk, fix[kk]] = 0.0
-            v, w = kn.solve_fixed(s.a, s.blocks, s.b, co, do, fix, phi, kgain, hvv, hsave, q, f)
-            if not soft.any():
-                break
-            r_soft = np.where(soft, w[:, 1: 1 + nr] - bnd, 0.0)
-            lam_soft += pen * r_soft
-            err = np.abs(r_soft).max()
-            if err <= 1e-14:
-                break
-            if err < 0.5 * best:
-                best, stall = err, 0
-            else:
-                stall += 1
-                if stall >= 2:
-                    break  # rounding floor
-        g0 = grad(v, w)
-        if soft.any():
-            g0 = g0 + problem.adjoint(np.hstack([np.zeros((n, 1)), lam_soft]), zero)
-        lam_all, res = kn.multipliers_fixed(s.a, s.blocks, s.b, co, do, fix, g0)
-        lam = np.ascontiguousarray(lam_all[:, 1:]) + lam_soft
-        ev = w[:, 1:]
-        for ks, r_s, r_a in corners:
-            if ks.size and np.abs(ev[ks, r_s] - bnd[ks, r_s]).max() > tol:
-                return None  # the corner equivalence does not hold for these rows
-            lam_v = lam[ks - 1, r_a].copy()
-            lam[ks - 1, r_a] = 0.0
-            lam[ks, r_s] = -lam_v * do[1 + r_a] / do[1 + r_s]
-            lam[ks, r_a] += lam_v
-        wrong_hi, wrong_lo, viol_hi, viol_lo = _changes(act_lo, act_hi, lam, ev, lo, hi, tol)
+        state = {"best": np.inf, "stall": 0, "v": None, "w": None}
+
+        def refine(stop):
+            for _ in range(max_refine if soft.any() else 1):
+                q = qo.copy()
+                q[:, 1: 1 + nr] += np.where(soft, lam_soft - pen * bnd, 0.0)
+                q[kk, fix[kk]] = 0.0
+                state["v"], state["w"] = kn.solve_fixed(s.a, s.blocks, s.b, co, do, fix, phi, kgain, hvv, hsave,
+                                                        q, f)
+                if not soft.any():
+                    return
+                r_soft = np.where(soft, state["w"][:, 1: 1 + nr] - bnd, 0.0)
+                lam_soft[:] += pen * r_soft
+                err = np.abs(r_soft).max()
+                shrunk = err < 0.5 * state["best"]
+                state["best"] = min(state["best"], err)
+                if err <= stop:
+                    return
+                state["stall"] = 0 if shrunk else state["stall"] + 1
+                if state["stall"] >= 2:
+                    return  # rounding floor
+
+        def evaluate():
+            v, w = state["v"], state["w"]
+            g0 = grad(v, w)
+            if soft.any():
+                g0 = g0 + problem.adjoint(np.hstack([np.zeros((n, 1)), lam_soft]), zero)
+            lam_all, res = kn.multipliers_fixed(s.a, s.blocks, s.b, co, do, fix, g0)
+            lam = np.ascontiguousarray(lam_all[:, 1:]) + lam_soft
+            ev = w[:, 1:]
+            for ks, r_s, r_a in corners:
+                if ks.size and np.abs(ev[ks, r_s] - bnd[ks, r_s]).max() > tol:
+                    return None  # the corner equivalence does not hold for these rows
+                lam_v = lam[ks - 1, r_a].copy()
+                lam[ks - 1, r_a] = 0.0
+                lam[ks, r_s] = -lam_v * do[1 + r_a] / do[1 + r_s]
+                lam[ks, r_a] += lam_v
+            return lam, res, _changes(act_lo, act_hi, lam, ev, lo, hi, tol)
+
+        refine(loose)
+        out = evaluate()
+        if out is None:
+            return None
+        if soft.any() and not any(c.any() for c in out[2]) and state["best"] > 1e-14:
+            refine(1e-14)
+            out = evaluate()
+            if out is None:
+                return None
+        lam, res, (wrong_hi, wrong_lo, viol_hi, viol_lo) = out
+        v, best = state["v"], state["best"]
         if not (wrong_hi.any() or wrong_lo.any() or viol_hi.any() or viol_lo.any()):
             # Stationarity off the active set, to the rounding of the fixed-input recursion (about
             # 1e-8 of the gradient through a 2000-sample amplitude plateau); the caller's KKT

@@ -305,7 +305,7 @@ class NoilcProblem:
             viol = float(np.nanmax(np.where(np.isfinite(viol), viol, 0.0)))
             slack_hi, slack_lo = hi - ev, ev - lo
             comp = np.where(lam > 0, lam * slack_hi, np.where(lam < 0, -lam * slack_lo, 0.0))
-        comp = float(np.max(np.abs(comp))) if comp.size else 0.0
+        comp = float(np.sum(np.abs(comp))) if comp.size else 0.0  # the duality gap: a max would pass N small terms
         j = 2.0 * (0.5 * float(du @ hv) + float(g @ du))
         act = np.minimum(slack_hi, slack_lo) <= ACTIVE_TOL
         n_active = {row.label: int(act[:, r].sum()) for r, row in enumerate(self.rows)}

@@ -27,9 +27,12 @@ class KktResiduals:
     primal_violation : float
         ``max(lo - E v, E v - hi, 0)`` [fraction of the limit].
     complementarity : float
-        ``max_k |lam_k| * slack_k`` over rows, slack to the bound that the
-        sign of ``lam_k`` selects, relative to ``1 + |J|`` (``J`` the update's
-        objective; a wrong-signed multiplier shows up here as a large value).
+        The duality gap ``sum_k |lam_k| * slack_k`` over all rows, slack to
+        the bound that the sign of ``lam_k`` selects, relative to
+        ``max(1, |J|)`` (``J`` the update's objective; a wrong-signed
+        multiplier shows up here as a large value). A sum, not a max: a max
+        over 26 400 x 3 rows passed an interior-point iterate 0.4 % above the
+        optimal cost with 8e-6.
     n_active : Mapping[str, int]
         Rows within ``1e-6`` of the limit, per constraint kind
         (``"amplitude:i"``, ``"step:i"``, ``"band:y"``).
