@@ -68,8 +68,8 @@ def test_cascade_with_anticausal_parts_equals_applying_in_turn():
     x[:100] = x[-100:] = 0
     both = h1.then(h2)
     assert both.is_offline and both.preview_samples == 2
-    np.testing.assert_allclose(both.apply(x, pad="zero")[100:-100], h2.apply(h1.apply(x, pad="zero"), pad="zero")[100:-100],
-                               atol=1e-12)
+    in_turn = h2.apply(h1.apply(x, pad="zero"), pad="zero")
+    np.testing.assert_allclose(both.apply(x, pad="zero")[100:-100], in_turn[100:-100], atol=1e-12)
     f = np.linspace(0, 13200, 100)
     np.testing.assert_allclose(both.freqresp(f), h1.freqresp(f) * h2.freqresp(f), rtol=1e-12)
 

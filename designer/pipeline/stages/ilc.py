@@ -74,6 +74,11 @@ def _nominal_design(full, nominal_cases: dict, cases: dict, spec, ts: float):
     return NominalDesign(learning, tuple(qd.betas), q_ilc(qd.betas, ts), qd.bandwidth_hz, cert, peaks)
 
 
+_LEARNING_RECORD = {
+    "full": "learning filter L = G_ZPET (eq. 4.7) of the full nominal-plant loop",
+    "nominal": "learning filter L = G_ZPET (eq. 4.7) of the nominal loop of eq. 3.28",
+    "inverse": "learning filter L = two-sided stable inverse of the full nominal-plant loop (offline)",
+}
 
 _LEARNING_TEXT = {
     "full": ("L = G_ZPET of the full nominal-plant closed loop (beyond the report, whose eq. 3.28 nominal loop has "
@@ -97,8 +102,9 @@ def _deterministic_text(nom, det, det_dep, det_label: str, red4: float, red4_dep
              + ", ".join(f"{x:.0f}" for x in np.unique(pk)) + " Hz") if pk.size else ""
     return (head + f" This design certifies {c.cases_passed}/{c.cases_total} plant cases (eq. 4.9){where}. The "
             f"perturbed models move the modes (the 3 kHz and 5 kHz modes by 5 %, with their sign flipped in half "
-            f"of them), where L T_u = 1 of the nominal plant no longer holds. The deployed design (certified for the perturbed set, used by the noisy and "
-            f"chapter-5 studies) reduces the max error by {red4_dep:.1%} after {k4} trials "
+            f"of them), where L T_u = 1 of the nominal plant no longer holds. The deployed design (certified for "
+            f"the perturbed set, used by the noisy and chapter-5 studies) reduces the max error by {red4_dep:.1%} "
+            f"after {k4} trials "
             f"(linf {det_dep.linf_tp[0]:.4g} -> {det_dep.linf_tp[k4]:.4g} TP): its Q_ILC must stay below those "
             f"modes, and the first trial's error after the acceleration steps rings them.")
 
@@ -335,8 +341,8 @@ def run(ctx) -> StageOutput:
         Certificate("deterministic ILC: l2 norm decreases monotonically", monotone,
                     " ".join(f"{x:.3g}" for x in l2d[:6]) + " ...", "non-increasing", det_label),
         Certificate("deterministic ILC: max-error reduction after 4 trials", red4 >= 0.8, f"{red4:.1%}", ">= 80 %",
-                    f"{det_label}; " * (det is not det_dep) + _max_error_note(det, tr, k4)
-                    + (f"; deployed design {red4_dep:.1%}" if det is not det_dep else "")),
+                    (f"{det_label}; {_max_error_note(det, tr, k4)}; deployed design {red4_dep:.1%}"
+                     if det is not det_dep else _max_error_note(det, tr, k4))),
     ]
     summary = {"ilc": {
         "deterministic": {"l2_tp": det.l2_tp.tolist(), "linf_tp": det.linf_tp.tolist(),
@@ -365,7 +371,7 @@ def run(ctx) -> StageOutput:
                       "nu_rel_effect": th.nu_rel_effect},
     }}
     coeffs = {"ilc": {"q_ilc": filter_record(q, "track", "track", "zero-phase FIR Q_ILC (eq. 4.12)"),
-                      "learning": filter_record(learning, "track", "track", "learning filter L = G_ZPET (eq. 4.7)"),
+                      "learning": filter_record(learning, "track", "track", _LEARNING_RECORD[spec.learning_model]),
                       "learned_input": {"file": "arrays/ilc_learned_input_track.npy", "unit": "track",
                                         "ts_s": ts, "shape": [int(noisy.u_last_track.size)],
                                         "description": f"loop input of trial {spec.noisy_trials} of the noisy study"}}}
