@@ -113,8 +113,9 @@ def test_corner_of_amplitude_and_step_rows(case):
 
 def test_long_amplitude_plateau_matches_the_dense_qp(monkeypatch):
     # Learning from scratch with the current limited below the acceleration plateau: runs of
-    # consecutive active amplitude rows (the case where the penalised refinement stalls; on the real
-    # loop at N = 26 400 about 2000). The short trial's 35-sample run is made to count as long.
+    # consecutive active amplitude rows (the case where the penalised refinement stalls; the
+    # benchmark's band case on the real loop at N = 26 400 has 1490 active amplitude rows, the longest
+    # run 553). The short trial's longest run, 14 samples (measured), is made to count as long.
     import designer.synthesis.noilc.ipm as ipm
 
     monkeypatch.setattr(ipm, "_LONG_RUN", 10)

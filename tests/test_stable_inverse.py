@@ -92,3 +92,14 @@ def test_offline_filter_record_and_no_dsp_export():
     assert len(rec["anticausal"]["sections"]) == 2 and "time-reversed" in rec["anticausal"]["applied"]
     with pytest.raises(SpecError, match="anticausal"):
         as_dsp_form(l)
+
+
+def test_ilc_stage_keeps_an_offline_learning_filter_out_of_the_c_header():
+    from designer.pipeline.stages.ilc import IlcData
+    from designer.synthesis.ilc import q_ilc
+
+    q = q_ilc((-0.3,), TS)
+    offline = IlcData(None, q, stable_inverse(_loop()), None, None, {})
+    assert set(offline.export_filters()) == {"q_ilc"}
+    causal = Noncausal(Zpk([0.3], [0.6], 2.0, TS), 1)
+    assert set(IlcData(None, q, causal, None, None, {}).export_filters()) == {"q_ilc", "learning"}

@@ -135,8 +135,8 @@ def zpet_ilc_variant(base, ctx, spec):
     """
     from designer.campaign.variants import LearningDesign, Variant
     from designer.simulation.loop import closed_loop
-    from designer.synthesis.ilc import q_ilc
-    from designer.synthesis.zpet import closed_loop_zpk, zpet_design
+    from designer.synthesis.ilc import learning_filter, q_ilc
+    from designer.synthesis.zpet import closed_loop_zpk
 
     v = base.variant
     if base.zpet is None:
@@ -145,20 +145,14 @@ def zpet_ilc_variant(base, ctx, spec):
     ispec = ctx.problem.section("ilc")
     zspec = ctx.problem.section("zpet")
     ilc = ctx.data("ilc") if "ilc" in ctx.results else None
+    model = getattr(ispec, "learning_model", "nominal")
     if ilc is not None and v.variant_id == "shaped":
         learning, src = ilc.learning, "L of the ilc stage"
-    elif getattr(ispec, "learning_model", "nominal") == "full":
-        full = closed_loop_zpk(closed_loop(pss, base.controller.ss()), "r", "y")
-        learning = zpet_design(full, zspec.zero_radius_max, use_efilter=False,
-                               zero_damping_min=zspec.zero_damping_min).zpet
-        src = "L = ZPET of the full nominal-plant loop"
-    elif ispec.learning_model == "inverse":
-        from designer.synthesis.stable_inverse import stable_inverse
-
-        learning = stable_inverse(closed_loop_zpk(closed_loop(pss, base.controller.ss()), "r", "y"))
-        src = "L = two-sided stable inverse of the full nominal-plant loop"
     else:
-        learning, src = base.zpet.zpet, "L = the feedforward's ZPET"
+        full = closed_loop_zpk(closed_loop(pss, base.controller.ss()), "r", "y") if model != "nominal" else None
+        learning = learning_filter(model, full, zspec, base.zpet.zpet)
+        src = {"full": "L = ZPET of the full nominal-plant loop", "nominal": "L = the feedforward's ZPET",
+               "inverse": "L = two-sided stable inverse of the full nominal-plant loop"}[model]
     if ilc is not None:
         q, src = ilc.q, src + ", Q_ILC of the ilc stage"
     else:

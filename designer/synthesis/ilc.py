@@ -46,7 +46,8 @@ from designer.lti.noncausal import Fir, Noncausal
 from designer.problem.fields import check_params, param
 
 __all__ = ["IlcSpec", "q_ilc", "q_ilc_response", "q_bandwidth_hz", "ConvergenceCertificate", "BAND_GAIN",
-           "convergence_certificate", "QDesign", "optimize_q_betas", "lifted_convergence_norm", "zero_phase_lowpass"]
+           "convergence_certificate", "QDesign", "optimize_q_betas", "lifted_convergence_norm", "zero_phase_lowpass",
+           "learning_filter"]
 
 
 @dataclass(frozen=True)
@@ -77,6 +78,39 @@ class IlcSpec:
 
     def __post_init__(self):
         check_params(self)
+
+
+def learning_filter(model: str, closed, zpet_spec, feedforward_zpet: Noncausal | None = None) -> Noncausal:
+    """The learning filter ``L`` that ``[ilc] learning_model`` names.
+
+    Parameters
+    ----------
+    model : {"full", "nominal", "inverse"}
+        ``"full"``: ZPET (eq. 4.7) of ``closed``; ``"nominal"``: the
+        feedforward's ZPET of eq. 3.28's nominal loop (report 4.2.1, given as
+        ``feedforward_zpet``); ``"inverse"``: the two-sided stable inverse of
+        ``closed`` (:func:`designer.synthesis.stable_inverse.stable_inverse`).
+    closed : Zpk or None
+        The full nominal-plant loop ``T_u`` (not needed for ``"nominal"``).
+    zpet_spec : ZpetSpec
+        Zero split of the ZPET (``"full"``).
+    feedforward_zpet : Noncausal, optional
+        ``G_ZPET`` of the feedforward (``"nominal"``).
+    """
+    if model == "full":
+        from designer.synthesis.zpet import zpet_design
+
+        return zpet_design(closed, zpet_spec.zero_radius_max, use_efilter=False,
+                           zero_damping_min=zpet_spec.zero_damping_min).zpet
+    if model == "inverse":
+        from designer.synthesis.stable_inverse import stable_inverse
+
+        return stable_inverse(closed)
+    if model == "nominal":
+        if feedforward_zpet is None:
+            raise SpecError("learning_model 'nominal' needs the feedforward's ZPET")
+        return feedforward_zpet
+    raise SpecError(f"unknown learning_model {model!r}; valid: 'full', 'nominal', 'inverse'")
 
 
 def q_ilc(betas, ts_s: float) -> Noncausal:

@@ -57,11 +57,11 @@ class NominalDesign:
 def _nominal_design(full, nominal_cases: dict, cases: dict, spec, ts: float):
     """:class:`NominalDesign` for the nominal plant, or a string saying why there is none."""
     from designer.errors import InfeasibleDesignError
-    from designer.synthesis.ilc import convergence_certificate, optimize_q_betas, q_ilc, q_ilc_response
-    from designer.synthesis.stable_inverse import stable_inverse
+    from designer.synthesis.ilc import (convergence_certificate, learning_filter, optimize_q_betas, q_ilc,
+                                        q_ilc_response)
 
     try:
-        learning = stable_inverse(full)
+        learning = learning_filter("inverse", full, None)
         qd = optimize_q_betas(learning.freqresp, nominal_cases, ts, spec.convergence_margin, spec.growth_tolerance,
                               spec.max_zero_pairs, certified_set="nominal")
     except InfeasibleDesignError as exc:
@@ -79,6 +79,9 @@ _LEARNING_RECORD = {
     "nominal": "learning filter L = G_ZPET (eq. 4.7) of the nominal loop of eq. 3.28",
     "inverse": "learning filter L = two-sided stable inverse of the full nominal-plant loop (offline)",
 }
+
+_LEARNING_LABEL = {"full": "ZPET of the full loop", "nominal": "ZPET of eq. 3.28",
+                   "inverse": "stable inverse of the full loop"}
 
 _LEARNING_TEXT = {
     "full": ("L = G_ZPET of the full nominal-plant closed loop (beyond the report, whose eq. 3.28 nominal loop has "
@@ -157,10 +160,9 @@ def run(ctx) -> StageOutput:
     from designer.simulation.engine import LoopSimulator
     from designer.simulation.loop import closed_loop, passthrough_controller
     from designer.simulation.trials import TrialSetup, run_ilc, theorem41_check
-    from designer.synthesis.stable_inverse import stable_inverse
-    from designer.synthesis.zpet import closed_loop_zpk, zpet_design
-    from designer.synthesis.ilc import (convergence_certificate, lifted_convergence_norm, optimize_q_betas,
-                                        q_bandwidth_hz, q_ilc, q_ilc_response)
+    from designer.synthesis.zpet import closed_loop_zpk
+    from designer.synthesis.ilc import (convergence_certificate, learning_filter, lifted_convergence_norm,
+                                        optimize_q_betas, q_bandwidth_hz, q_ilc, q_ilc_response)
 
     prob = ctx.problem
     spec = prob.section("ilc")
@@ -174,14 +176,8 @@ def run(ctx) -> StageOutput:
     pss = plant.discrete.ss
     zspec = prob.section("zpet")
     full = closed_loop_zpk(closed_loop(pss, ctrl.ss()), "r", "y")
-    if spec.learning_model == "full":
-        # ZPET of the full nominal-plant loop: L T_u is zero phase for the nominal plant at every frequency
-        learning = zpet_design(full, zspec.zero_radius_max, use_efilter=False,
-                               zero_damping_min=zspec.zero_damping_min).zpet
-    elif spec.learning_model == "inverse":
-        learning = stable_inverse(full)
-    else:
-        learning = sp.zpet_shaped.zpet  # L = G_ZPET of eq. 3.28 (report 4.2.1)
+    # "full": L T_u is zero phase for the nominal plant at every frequency; "nominal": the report's L
+    learning = learning_filter(spec.learning_model, full, zspec, sp.zpet_shaped.zpet)
     cases, tu_ss = _case_responses(plant, ctrl, ts)
     nominal_id = next(iter(cases))
     nominal_cases = {nominal_id: cases[nominal_id]}
@@ -316,10 +312,15 @@ def run(ctx) -> StageOutput:
     blocks.append(to_block(fig, "ilc_noisy", "Noisy ILC: error spectra of the first and last trial (report Fig. "
                                              "4.11) and linf norms per trial with the NSS profile and with nu "
                                              "enlarged (Fig. 4.12, 4.13)."))
-    l_full = learning if spec.learning_model == "full" else zpet_design(
-        full, zspec.zero_radius_max, use_efilter=False, zero_damping_min=zspec.zero_damping_min).zpet
-    alt = _alternatives(setup, spec, ts, cases, nominal_id, l_full, sp.zpet_shaped.zpet, betas, cert,
-                        min(spec.trials, 8), nom.learning if isinstance(nom, NominalDesign) else None)
+    n_alt = min(spec.trials, 8)
+    alt = [_alternative_row(_LEARNING_LABEL[spec.learning_model], "as chosen",
+                            round(q_bandwidth_hz(betas, ts)) if betas else "-", cert, det_dep, n_alt)]
+    alt += _alternatives(setup, spec, ts, cases, nominal_id, n_alt, [
+        ("ZPET of the full loop", learning if spec.learning_model == "full" else learning_filter("full", full, zspec)),
+        ("ZPET of eq. 3.28 (report)", sp.zpet_shaped.zpet)])
+    if isinstance(nom, NominalDesign):
+        alt.append(_alternative_row("two-sided stable inverse of the full loop", "nominal plant",
+                                    round(nom.bandwidth_hz), nom.certificate, det, n_alt))
     blocks.append(Table(("learning filter L", "Q_ILC certified on", "Q bandwidth [Hz]", "cases certified",
                          "max-error reduction after 4 trials", f"after {min(spec.trials, 8)} trials"),
                         tuple(alt), "Deterministic ILC with other choices of L and Q (same loop and reference): "
@@ -393,39 +394,32 @@ def run(ctx) -> StageOutput:
                   f"{det.linf_tp[0]:.3g} -> {det.linf_tp[-1]:.2e} TP in {spec.trials} trials"])
 
 
-def _alternatives(setup, spec, ts, cases, nominal_id, l_full, l_nominal, betas, cert, n_trials, l_inverse=None):
-    """Rows of the learning-filter comparison table (deterministic ILC, measured)."""
-    from dataclasses import replace
+def _alternative_row(label: str, certified_on: str, bandwidth, cert, history, n_trials: int) -> tuple:
+    """One row of the learning-filter table from a certificate and a deterministic run (>= ``n_trials`` trials)."""
+    linf = history.linf_tp
+    red = lambda k: 1 - linf[min(k, n_trials - 1)] / linf[0]  # noqa: E731
+    return (label, certified_on, bandwidth, f"{cert.cases_passed}/{cert.cases_total}", f"{red(4):.0%}",
+            f"{red(n_trials - 1):.0%}")
 
+
+def _alternatives(setup, spec, ts, cases, nominal_id, n_trials, filters) -> list:
+    """Table rows of other learning filters ``[(label, L)]``, each with the widest Q_ILC certifying the nominal
+    plant: certificate and ``n_trials`` deterministic trials (measured)."""
     from designer.errors import InfeasibleDesignError
     from designer.simulation.trials import run_ilc
-    from designer.synthesis.ilc import convergence_certificate, optimize_q_betas, q_bandwidth_hz, q_ilc, q_ilc_response
-
-    def measure(learning, bts):
-        s2 = replace(setup, learning=learning, q=q_ilc(bts, ts), _cache={})
-        h = run_ilc(s2, n_trials, "plain", rro_scale=0.0, nonrepeatable=False)
-        c = convergence_certificate(lambda f: q_ilc_response(bts, f, ts), learning.freqresp, cases,
-                                    spec.convergence_margin, spec.growth_tolerance)
-        red = lambda k: 1 - h.linf_tp[min(k, n_trials - 1)] / h.linf_tp[0]  # noqa: E731
-        return c, red(4), red(n_trials - 1)
+    from designer.synthesis.ilc import convergence_certificate, optimize_q_betas, q_ilc, q_ilc_response
 
     rows = []
-    used_label = {"full": "ZPET of the full loop", "nominal": "ZPET of eq. 3.28",
-                  "inverse": "stable inverse of the full loop"}[spec.learning_model]
-    c0, r4, rn = measure(setup.learning, betas)
-    rows.append((used_label, "as chosen", round(q_bandwidth_hz(betas, ts)) if betas else "-",
-                 f"{c0.cases_passed}/{c0.cases_total}", f"{r4:.0%}", f"{rn:.0%}"))
-    others = [("ZPET of the full loop", l_full), ("ZPET of eq. 3.28 (report)", l_nominal)]
-    if l_inverse is not None:
-        others.append(("two-sided stable inverse of the full loop", l_inverse))
-    for label, learning in others:
+    for label, learning in filters:
         try:
             qd = optimize_q_betas(learning.freqresp, {nominal_id: cases[nominal_id]}, ts, spec.convergence_margin,
                                   spec.growth_tolerance, spec.max_zero_pairs, certified_set="nominal")
         except InfeasibleDesignError:
             rows.append((label, "nominal plant", "none certifies", "-", "-", "-"))
             continue
-        c, r4, rn = measure(learning, qd.betas)
-        rows.append((label, "nominal plant", round(qd.bandwidth_hz), f"{c.cases_passed}/{c.cases_total}",
-                     f"{r4:.0%}", f"{rn:.0%}"))
+        h = run_ilc(replace(setup, learning=learning, q=q_ilc(qd.betas, ts), _cache={}), n_trials, "plain",
+                    rro_scale=0.0, nonrepeatable=False)
+        c = convergence_certificate(lambda f: q_ilc_response(qd.betas, f, ts), learning.freqresp, cases,
+                                    spec.convergence_margin, spec.growth_tolerance)
+        rows.append(_alternative_row(label, "nominal plant", round(qd.bandwidth_hz), c, h, n_trials))
     return rows

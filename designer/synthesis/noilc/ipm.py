@@ -8,8 +8,10 @@ Both paths solve the QP of :mod:`.problem` (``min 1/2 v'Hv + g'v``,
   round, started from the previous trial's active set when it contains most
   of the rows that the unconstrained update violates (noise-free trials),
   else from those violations (noisy data, where the active set moves with
-  the noise); fast when it settles (1-4 rounds on noise-free trials, 4-8
-  with noisy data on the real loop at N = 26 400), not globally convergent;
+  the noise); fast when it settles (in the comparison stage of
+  ``problems/nss_ilc_compare.toml``, real loop at N = 26 400, the 125
+  successful penalised solves took 1-11 rounds, 102 of them at most 4), not
+  globally convergent;
 * interior point, the robust path and the fallback, followed by the same
   active-set solve as a polish.
 
@@ -52,10 +54,13 @@ _CERTIFICATE_TOL = 1e-6
 #: Active samples in a row of an amplitude row from which the exact active-set rounds go first.
 _LONG_RUN = 100
 #: Stationarity (x tol) from which a degrading interior point stops. Its active set is identified
-#: only as mu -> 0. Measured on the real loop's band case (benchmark, warm update): stopping at tol
-#: (mu 1.5e-4) gave 714/1734/702 active band/amplitude/slew rows against 384/1490/477 at the optimum,
-#: and the polish failed; with this floor it stopped at iteration 75 (mu 4e-10) and the exact rounds
-#: confirmed the active set in 2 rounds.
+#: only as mu -> 0. Measured on the real loop's band case (benchmark, warm update), from the earlier
+#: start at 100 kappa: stopping at tol (mu 1.5e-4) gave 714/1734/702 active band/amplitude/slew rows
+#: against 384/1490/477 at the optimum, and the polish failed; with this floor it stopped at
+#: iteration 75 (mu 4e-10) and the exact rounds confirmed the active set in 2 rounds. From the
+#: present start (1e6 kappa) a floor of 1 tol still fails on that case's second update: it stops at
+#: iteration 12 and the update fails its certificate (complementarity 0.03); with 100 tol it stops
+#: at iteration 17 and is polished.
 _FLOOR = 100.0
 #: Complementarity (relative to the cost) at which nothing is left for the interior point to do.
 _COMP_FLOOR = 1e-12
@@ -137,9 +142,7 @@ class StructuredNoilc:
         self.last_active_set = None
         # Curvature ratio kappa = |H| / |E|^2: a row counts as active when its barrier weight
         # l / s exceeds it (it then dominates H along that row); the polish penalty is 1e6 kappa.
-        imp = np.zeros(n)
-        imp[0] = 1.0
-        h = problem.apply(imp)
+        h = problem.impulse_response
         h_scale = problem.spec.error_weight * float(h[:, 0] @ h[:, 0]) + problem.rho
         e_scale = max([float(h[:, 1 + r] @ h[:, 1 + r]) for r in range(problem.n_rows)] + [1e-300])
         self._kappa = h_scale / e_scale

@@ -235,13 +235,12 @@ def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_sc
     # Rows without feedthrough (the error band) are held softly. Holding them exactly would move
     # each to the sample its relative degree earlier (co A^d x + co A^(d-1) b v) and make the input
     # a state feedback along a run of band samples, whose closed loop is the zero dynamics of the
-    # loop from r to y: its sampling zeros lie outside the unit circle, and on the real loop the
-    # multipliers overflowed (measured: KKT complementarity 7e235).
+    # loop from r to y. That loop has zeros outside the unit circle (measured on the real loop: six,
+    # |z| = 1.03-2.39), and there the multipliers overflowed (measured: KKT complementarity 7e235).
     nofeed = np.abs(do[1:]) <= tiny
     w_stage = problem.stage_weights()
     kgain, hvv, hsave = np.empty((n, s.n_states)), np.empty(n), np.zeros((n, s.n_states))
     qo = np.array(qo, float)
-    zero = np.zeros(n)
     act_lo, act_hi = act_lo.copy(), act_hi.copy()
     v = lam = None
     history = []
@@ -297,61 +296,28 @@ def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_sc
         kn.factor_fixed(s.a, s.blocks, s.b, co, do, weights, problem.rho, fix, kgain, hvv, hsave)
         # Method of multipliers on the soft rows (none: one exact solve): first to ``loose``, where the
         # active set is tested; refined to rounding only if it holds (a failing round wastes no solves).
-        lam_soft = np.zeros((n, nr))
-        state = {"best": np.inf, "stall": 0, "v": None, "w": None}
-
-        def refine(stop):
-            for _ in range(max_refine if soft.any() else 1):
-                q = qo.copy()
-                q[:, 1: 1 + nr] += np.where(soft, lam_soft - pen * bnd, 0.0)
-                q[kk, fix[kk]] = 0.0
-                state["v"], state["w"] = kn.solve_fixed(s.a, s.blocks, s.b, co, do, fix, phi, kgain, hvv, hsave,
-                                                        q, f)
-                if not soft.any():
-                    return
-                r_soft = np.where(soft, state["w"][:, 1: 1 + nr] - bnd, 0.0)
-                lam_soft[:] += pen * r_soft
-                err = np.abs(r_soft).max()
-                shrunk = err < 0.5 * state["best"]
-                state["best"] = min(state["best"], err)
-                if err <= stop:
-                    return
-                state["stall"] = 0 if shrunk else state["stall"] + 1
-                if state["stall"] >= 2:
-                    return  # rounding floor
+        ref = _SoftRows(lambda q: kn.solve_fixed(s.a, s.blocks, s.b, co, do, fix, phi, kgain, hvv, hsave, q, f),
+                        qo, soft, bnd, pen, kk, fix[kk], max_refine)
 
         def evaluate():
-            v, w = state["v"], state["w"]
-            g0 = grad(v, w)
-            if soft.any():
-                g0 = g0 + problem.adjoint(np.hstack([np.zeros((n, 1)), lam_soft]), zero)
-            lam_all, res = kn.multipliers_fixed(s.a, s.blocks, s.b, co, do, fix, g0)
-            lam = np.ascontiguousarray(lam_all[:, 1:]) + lam_soft
-            ev = w[:, 1:]
-            for ks, r_s, r_a in corners:
-                if ks.size and np.abs(ev[ks, r_s] - bnd[ks, r_s]).max() > tol:
-                    return None  # the corner equivalence does not hold for these rows
-                lam_v = lam[ks - 1, r_a].copy()
-                lam[ks - 1, r_a] = 0.0
-                lam[ks, r_s] = -lam_v * do[1 + r_a] / do[1 + r_s]
-                lam[ks, r_a] += lam_v
-            return lam, res, _changes(act_lo, act_hi, lam, ev, lo, hi, tol)
+            lam, res = _exact_multipliers(problem, kn, grad, ref, fix, corners, bnd, tol)
+            if lam is None:
+                return None
+            return lam, res, _changes(act_lo, act_hi, lam, ref.w[:, 1:], lo, hi, tol)
 
-        refine(loose)
+        ref.run(loose)
         out = evaluate()
+        if out is not None and ref.any and not any(c.any() for c in out[2]) and ref.best > 1e-14:
+            ref.run(1e-14)
+            out = evaluate()
         if out is None:
             return None
-        if soft.any() and not any(c.any() for c in out[2]) and state["best"] > 1e-14:
-            refine(1e-14)
-            out = evaluate()
-            if out is None:
-                return None
         lam, res, (wrong_hi, wrong_lo, viol_hi, viol_lo) = out
-        v, best = state["v"], state["best"]
+        v, best = ref.v, ref.best
         if not (wrong_hi.any() or wrong_lo.any() or viol_hi.any() or viol_lo.any()):
-            # Stationarity off the active set, to the rounding of the fixed-input recursion (about
-            # 1e-8 of the gradient through a 2000-sample amplitude plateau); the caller's KKT
-            # certificate has the last word.
+            # Stationarity off the active set, to the rounding of the fixed-input recursion (measured
+            # 3e-11 to 2.4e-9 of the gradient on the benchmark's band case, real loop, N = 26 400, whose
+            # longest active amplitude run is 553 samples); the caller's KKT certificate has the last word.
             ok = np.abs(res).max() <= 1e-7 * g_scale and (not soft.any() or best <= 1e-10)
             # Multipliers of the wrong sign within the tolerance are zero to rounding (weakly active rows).
             lam = np.where((act_hi & (lam < 0)) | (act_lo & (lam > 0)), 0.0, lam)
@@ -370,3 +336,66 @@ def exact_active_set_solve(problem, grad, lo, hi, act_lo, act_hi, *, qo, f, g_sc
         act_hi = (act_hi & ~wrong_hi) | viol_hi
         act_lo = (act_lo & ~wrong_lo) | viol_lo
     return ActiveSetResult(v, lam, False, max_rounds, 0, exact=True)
+
+
+class _SoftRows:
+    """Method of multipliers on the soft rows of one exact round: ``lam <- lam + pen (E v - b)``, one solve each.
+
+    ``solve(q) -> (v, w)`` is the round's fixed-input solve for the linear term ``q`` (N, 1 + n_rows);
+    ``qo`` the QP's own linear term; ``kk``, ``rows_kk`` the fixed samples and their solver rows (their
+    linear term is zero: the row is an equality there). Without soft rows one solve is exact.
+    """
+
+    def __init__(self, solve, qo, soft, bnd, pen, kk, rows_kk, max_refine):
+        self.solve, self.qo, self.soft, self.bnd, self.pen = solve, qo, soft, bnd, pen
+        self.kk, self.rows_kk, self.max_refine = kk, rows_kk, max_refine
+        self.any = bool(soft.any())
+        self.lam = np.zeros(soft.shape)
+        self.best, self.stall = np.inf, 0
+        self.v = self.w = None
+
+    def run(self, stop: float) -> None:
+        """Steps until the soft residual [fraction of the limit] is ``<= stop`` or stops shrinking."""
+        nr = self.soft.shape[1]
+        for _ in range(self.max_refine if self.any else 1):
+            q = self.qo.copy()
+            q[:, 1: 1 + nr] += np.where(self.soft, self.lam - self.pen * self.bnd, 0.0)
+            q[self.kk, self.rows_kk] = 0.0
+            self.v, self.w = self.solve(q)
+            if not self.any:
+                return
+            r_soft = np.where(self.soft, self.w[:, 1: 1 + nr] - self.bnd, 0.0)
+            self.lam += self.pen * r_soft
+            err = np.abs(r_soft).max()
+            shrunk = err < 0.5 * self.best
+            self.best = min(self.best, err)
+            if err <= stop:
+                return
+            self.stall = 0 if shrunk else self.stall + 1
+            if self.stall >= 2:
+                return  # rounding floor
+
+
+def _exact_multipliers(problem, kn, grad, ref: _SoftRows, fix, corners, bnd, tol):
+    """Signed multipliers (N, n_rows) of an exact round and the stationarity residual off its fixed samples.
+
+    The fixed rows' multipliers follow from stationarity (:func:`._fixed.multipliers_fixed`) with the
+    soft rows' multipliers in the gradient; corners are mapped back to their step row. ``(None, None)``
+    when a corner's equivalence does not hold.
+    """
+    s, co, do = problem.sys, problem.co, problem.do
+    n = fix.size
+    g0 = grad(ref.v, ref.w)
+    if ref.any:
+        g0 = g0 + problem.adjoint(np.hstack([np.zeros((n, 1)), ref.lam]), np.zeros(n))
+    lam_all, res = kn.multipliers_fixed(s.a, s.blocks, s.b, co, do, fix, g0)
+    lam = np.ascontiguousarray(lam_all[:, 1:]) + ref.lam
+    ev = ref.w[:, 1:]
+    for ks, r_s, r_a in corners:
+        if ks.size and np.abs(ev[ks, r_s] - bnd[ks, r_s]).max() > tol:
+            return None, None  # the corner equivalence does not hold for these rows
+        lam_v = lam[ks - 1, r_a].copy()
+        lam[ks - 1, r_a] = 0.0
+        lam[ks, r_s] = -lam_v * do[1 + r_a] / do[1 + r_s]
+        lam[ks, r_a] += lam_v
+    return lam, res

@@ -168,6 +168,15 @@ class NoilcProblem:
         return len(self.rows)
 
     @cached_property
+    def impulse_response(self) -> np.ndarray:
+        """Solver rows ``[Gp v, E v]`` (N, 1 + n_rows) of a unit input at sample 0 (read-only)."""
+        imp = np.zeros(self.n_samples)
+        imp[0] = 1.0
+        h = self.apply(imp)
+        h.setflags(write=False)
+        return h
+
+    @cached_property
     def relative_degrees(self) -> tuple[int, ...]:
         """Relative degree of each constraint row: the first sample ``d`` at which a unit input at sample 0 moves it.
 
@@ -178,9 +187,7 @@ class NoilcProblem:
         """
         if not self.rows:
             return ()
-        imp = np.zeros(self.n_samples)
-        imp[0] = 1.0
-        h = np.abs(self.apply(imp)[:, 1:])
+        h = np.abs(self.impulse_response[:, 1:])
         tiny = 1e-14 * max(float(h.max()), 1e-300)
         return tuple(int(np.argmax(h[:, r] > tiny)) for r in range(self.n_rows))
 
