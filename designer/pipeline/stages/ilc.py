@@ -84,8 +84,8 @@ _LEARNING_LABEL = {"full": "ZPET of the full loop", "nominal": "ZPET of eq. 3.28
                    "inverse": "stable inverse of the full loop"}
 
 _LEARNING_TEXT = {
-    "full": ("L = G_ZPET of the full nominal-plant closed loop (beyond the report, whose eq. 3.28 nominal loop has "
-             "two extra delays, so L T_u leads the true loop and Re(L T_u) < 0 above about 5 kHz)"),
+    "full": ("L = G_ZPET of the full nominal-plant closed loop (beyond the report: with the ZPET of eq. 3.28's "
+             "nominal loop, Re(L T_u) < 0 on the true loop from 5.0 kHz, on 95 % of the frequencies above 6 kHz)"),
     "nominal": "L = G_ZPET of the nominal closed loop (report 4.2.1)",
     "inverse": ("L = two-sided stable inverse of the full nominal-plant closed loop (beyond the report: zeros inside "
                 "the unit circle inverted causally, zeros outside anticausally over the recorded trial; "
