@@ -345,8 +345,10 @@ def _constrained_certificates(study: CompareStudy, v: str, cr: Mapping) -> list[
                               cr["deterministic"].get("learned_max_step_over_limit")) if x is not None]
         certs.append(Certificate(f"{name}: current limits respected in simulation (deterministic, "
                                  "learned trials)", bool(ratios) and max(ratios) <= 1 + LIMIT_RTOL,
-                                 "max / limit = " + ", ".join(f"{x:.9f}" for x in ratios), f"<= 1 + {LIMIT_RTOL:g}",
-                                 role="study"))
+                                 ("max / limit = " + ", ".join(f"{x:.9f}" for x in ratios)) if ratios
+                                 else "no learned trial", f"<= 1 + {LIMIT_RTOL:g}",
+                                 "" if ratios else "every update was refused (see the solves above): no trial "
+                                 "with a learned input to check", role="study"))
     return certs
 
 

@@ -320,14 +320,17 @@ def _alternatives_table(r: IlcReport) -> Table:
 
 
 def _case_table(r: IlcReport) -> Table:
-    cert, cases, red, lifted = r.design.certificate, r.loops.cases, r.case_reductions, r.design.deployed.case_lifted_norm
+    cert, cases, red = r.design.certificate, r.loops.cases, r.case_reductions
+    lifted, inner = r.design.deployed.case_lifted_norm, r.design.deployed.case_lifted_interior_norm
     rows = tuple((c, "unstable loop" if cases[c] is None else round(cert.rho_max[c], 6),
                   "-" if cases[c] is None else round(cert.case_margin[c], 4),
                   "PASS" if cert.case_passed(c) else "FAIL", f"{red[c]:.0%}" if c in red else "-",
-                  round(lifted[c], 4) if c in lifted else "-") for c in cert.case_margin)
+                  round(lifted[c], 4) if c in lifted else "-", round(inner[c], 4) if c in inner else "-")
+                 for c in cert.case_margin)
     return Table(("plant case", "max |1 - Q L T_u|", "normalised margin", "result",
                   "max-error reduction after 4 trials (simulated)",
-                  f"lifted ||I - Q L T_u|| ({r.loops.lifted_samples} samples)"), rows,
+                  f"lifted ||I - Q L T_u|| ({r.loops.lifted_samples} samples)",
+                  f"interior block (without {r.design.deployed.lifted_trim_samples} samples at each end)"), rows,
                  "Convergence certificate of the deployed design per plant case, and its deterministic trials on "
                  "that case's true loop")
 
@@ -420,12 +423,7 @@ def _deployed_study_certificates(r: IlcReport) -> list[Certificate]:
                                f"{sol.status}, duality gap {sol.duality_gap:.1e}, constraint violation on the grid "
                                f"{sol.max_violation:.1e}", "Solved or AlmostSolved, gap and violation <= 1e-6",
                                fir.note, role="deployed"))
-        lifted = r.design.deployed.case_lifted_norm
-        worst = max(lifted, key=lifted.get)
-        out.append(Certificate(f"deployed ILC: lifted ||I - Q L T_u|| of a {r.loops.lifted_samples}-sample trial, "
-                               "every stable case", lifted[worst] <= 1 + r.spec.growth_tolerance,
-                               f"max {lifted[worst]:.4f} ({worst})", f"<= {1 + r.spec.growth_tolerance:g}",
-                               "finite-trial map with zero padding at both ends", role="study"))
+        out.append(_lifted_certificate(r))
     if not r.study.cases:
         return out
     others = {c: v for c, v in red.items() if c != nid}
@@ -441,6 +439,22 @@ def _deployed_study_certificates(r: IlcReport) -> list[Certificate]:
                     ", ".join(c for c, ok in mono.items() if not ok), role="study"),
     ]
     return out
+
+
+def _lifted_certificate(r: IlcReport) -> Certificate:
+    """The lifted map of the finite trial: its interior block against eq. 4.9, the end block explained."""
+    dep, n = r.design.deployed, r.loops.lifted_samples
+    full, inner, k = dep.case_lifted_norm, dep.case_lifted_interior_norm, dep.lifted_trim_samples
+    worst, w_in = max(full, key=full.get), max(inner, key=inner.get)
+    return Certificate(
+        f"deployed ILC: lifted ||I - Q L T_u|| of a {n}-sample trial without its first and last {k} samples "
+        "(interior block), every stable case", inner[w_in] <= 1 + r.spec.growth_tolerance,
+        f"max {inner[w_in]:.4f} ({w_in})", f"<= {1 + r.spec.growth_tolerance:g}",
+        f"the full trial's map has norm up to {full[worst]:.3f} ({worst}); {dep.lifted_end_share:.1%} of its "
+        f"largest singular vector lies in the last {k} samples, where L's preview reads past the recorded error "
+        "(zero padding) and the input learnt acts after the trial: an end effect that does not shrink as the "
+        "trial grows, while the interior block's norm tends to the frequency-domain bound of eq. 4.9",
+        role="study")
 
 
 def summary(r: IlcReport) -> dict:
@@ -504,6 +518,9 @@ def _deployed_summary(r: IlcReport) -> dict:
                       "max_violation": sol.max_violation, "binding_case": sol.binding_case,
                       "binding_f_hz": sol.binding_f_hz, "target_met": fir.target_met,
                       "lifted_norm": dict(r.design.deployed.case_lifted_norm),
+                      "lifted_norm_interior": dict(r.design.deployed.case_lifted_interior_norm),
+                      "lifted_trim_samples": r.design.deployed.lifted_trim_samples,
+                      "lifted_end_share": r.design.deployed.lifted_end_share,
                       "tradeoff": [{"q_stop_frac": c.stop_frac, "q_bandwidth_hz": c.bandwidth_hz,
                                     "gamma_nominal": c.solution.gamma_nominal,
                                     "gamma_robust": c.solution.gamma_robust, "cases_certified": c.cases_certified,

@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike
 from designer.lti.noncausal import Noncausal
 
 __all__ = ["BAND_GAIN", "CaseResponses", "ConvergenceCertificate", "rho_and_margin", "convergence_certificate",
-           "lifted_convergence_norm", "lifted_convergence_norms", "phase_reversal"]
+           "lifted_convergence_norm", "lifted_convergence_norms", "lifted_end_effect", "phase_reversal"]
 
 #: The learning band: ``|Q L T_u| >= BAND_GAIN``.
 BAND_GAIN = 0.05
@@ -198,12 +198,22 @@ def lifted_convergence_norm(q: Noncausal, l: Noncausal, tu_impulse: ArrayLike, n
 
 
 def lifted_convergence_norms(q: Noncausal, l: Noncausal, tu_impulses: Mapping[str, ArrayLike],
-                             n: int) -> dict[str, float]:
+                             n: int, trim: int = 0) -> dict[str, float]:
     """:func:`lifted_convergence_norm` of every case, the lifted ``Q L`` built once.
 
     The largest singular value of ``I - Q L T_u`` is found by a Lanczos
     iteration on matrix-vector products (``T_u x`` a truncated convolution),
     from a fixed start vector, so the result is reproducible.
+
+    With ``trim > 0`` it is the norm of the interior block, rows and columns
+    ``trim .. n - trim - 1``. The full finite-trial map is not a section of
+    the Toeplitz operator of ``1 - Q L T_u``: at the trial's end the learning
+    filter's preview reads the error after the trial, which the update does
+    not have (zero padding), and the input learnt in the last samples acts on
+    the error after the trial. That end block has a norm of its own that does
+    not shrink as the trial grows (:func:`lifted_end_effect`); the interior
+    block is a section of the Toeplitz operator up to ``T_u``'s tail, and its
+    norm tends to the frequency-domain bound ``max |1 - Q L T_u|`` of eq. 4.9.
 
     Parameters
     ----------
@@ -213,25 +223,66 @@ def lifted_convergence_norms(q: Noncausal, l: Noncausal, tu_impulses: Mapping[st
         ``{case_id: impulse response of T_u}``.
     n : int
         Trial length [samples].
+    trim : int
+        Samples left out at each end (0: the full trial).
     """
-    eye = np.eye(n)
-    ql = np.column_stack([q.apply(l.apply(eye[:, k], pad="zero"), pad="zero") for k in range(n)])
+    ql = _lifted_ql(q, l, n)
     out = {}
     for cid, imp in tu_impulses.items():
-        h = np.r_[np.asarray(imp, float)[:n], np.zeros(max(0, n - np.size(imp)))]
-
-        def mv(x, h=h):
-            x = np.ravel(x)
-            return x - ql @ np.convolve(h, x)[:n]
-
-        def rmv(y, h=h):
-            y = np.ravel(y)
-            return y - np.convolve(h[::-1], ql.T @ y)[n - 1:2 * n - 1]
-
-        op = spla.LinearOperator((n, n), matvec=mv, rmatvec=rmv, dtype=float)
-        sv = spla.svds(op, k=1, v0=np.ones(n) / np.sqrt(n), return_singular_vectors=False, tol=1e-10)
+        op = _lifted_operator(ql, imp, n, trim)
+        m = op.shape[0]
+        sv = spla.svds(op, k=1, v0=np.ones(m) / np.sqrt(m), return_singular_vectors=False, tol=1e-10)
         out[cid] = float(sv[0])
     return out
+
+
+def _lifted_ql(q: Noncausal, l: Noncausal, n: int) -> np.ndarray:
+    """The lifted ``Q L`` of an ``n``-sample trial, column by column as the update applies it (zero padding)."""
+    eye = np.eye(n)
+    return np.column_stack([q.apply(l.apply(eye[:, k], pad="zero"), pad="zero") for k in range(n)])
+
+
+def _lifted_operator(ql: np.ndarray, imp: ArrayLike, n: int, trim: int) -> spla.LinearOperator:
+    """``I - Q L T_u`` on rows and columns ``trim .. n - trim - 1`` as a linear operator."""
+    h = np.r_[np.asarray(imp, float)[:n], np.zeros(max(0, n - np.size(imp)))]
+    sl = slice(trim, n - trim)
+    m = n - 2 * trim
+
+    def mv(x):
+        full = np.zeros(n)
+        full[sl] = np.ravel(x)
+        return (full - ql @ np.convolve(h, full)[:n])[sl]
+
+    def rmv(y):
+        full = np.zeros(n)
+        full[sl] = np.ravel(y)
+        return (full - np.convolve(h[::-1], ql.T @ full)[n - 1:2 * n - 1])[sl]
+
+    return spla.LinearOperator((m, m), matvec=mv, rmatvec=rmv, dtype=float)
+
+
+def lifted_end_effect(q: Noncausal, l: Noncausal, tu_impulse: ArrayLike, n: int, end: int) -> float:
+    """Share of the top right singular vector of the lifted ``I - Q L T_u`` in the last ``end`` samples.
+
+    Near 1 when the full-trial norm is set by the trial's end (module doc of
+    :func:`lifted_convergence_norms`): the input components it amplifies sit
+    where the learning filter's preview runs past the recorded error.
+
+    Parameters
+    ----------
+    q, l : Noncausal
+        ``Q_ILC`` and the learning filter, applied as in the update.
+    tu_impulse : array_like
+        Impulse response of ``T_u``.
+    n : int
+        Trial length [samples].
+    end : int
+        Samples at the trial's end.
+    """
+    op = _lifted_operator(_lifted_ql(q, l, n), tu_impulse, n, 0)
+    _, _, vt = spla.svds(op, k=1, v0=np.ones(n) / np.sqrt(n), tol=1e-10)
+    v = vt[0]
+    return float(np.sum(v[n - end:] ** 2) / np.sum(v ** 2))
 
 
 def phase_reversal(l_fn: Callable[[np.ndarray], np.ndarray], f_hz: ArrayLike, tu: ArrayLike,

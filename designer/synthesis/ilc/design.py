@@ -36,7 +36,8 @@ from designer.errors import CertificateError, InfeasibleDesignError, SpecError
 from designer.lti.noncausal import Noncausal
 from designer.lti.zpk import Zpk
 from designer.synthesis.ilc.certificate import (ConvergenceCertificate, convergence_certificate,
-                                                lifted_convergence_norm, lifted_convergence_norms)
+                                                lifted_convergence_norm, lifted_convergence_norms,
+                                                lifted_end_effect)
 from designer.synthesis.ilc.fir_design import RobustFirDesign, robust_fir_design
 from designer.synthesis.ilc.filters import q_bandwidth_hz, q_ilc, q_ilc_response, unit_q
 from designer.synthesis.ilc.loops import IlcLoops
@@ -112,6 +113,14 @@ class IlcFilters:
         The cone program and ``Q_ILC`` search of ``learning_model = "robust_fir"``.
     case_lifted_norm : Mapping
         ``{case_id: ||I - Q L T_u||_2}`` of the lifted matrices of every stable case (``"robust_fir"``).
+    case_lifted_interior_norm : Mapping
+        The same for the interior block, without ``lifted_trim_samples`` at each end of the trial
+        (:func:`~designer.synthesis.ilc.certificate.lifted_convergence_norms`).
+    lifted_trim_samples : int
+        Samples left out at each end for the interior block.
+    lifted_end_share : float or None
+        Share of the top right singular vector of the full lifted map of the case with the largest full
+        norm in the last ``lifted_trim_samples`` samples (near 1: that norm is the trial's end effect).
     """
 
     learning_model: str
@@ -127,9 +136,13 @@ class IlcFilters:
     peak_f_hz: tuple[float, ...] = ()
     fir: RobustFirDesign | None = None
     case_lifted_norm: Mapping[str, float] = field(default_factory=dict)
+    case_lifted_interior_norm: Mapping[str, float] = field(default_factory=dict)
+    lifted_trim_samples: int = 0
+    lifted_end_share: float | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "case_lifted_norm", MappingProxyType(dict(self.case_lifted_norm)))
+        object.__setattr__(self, "case_lifted_interior_norm", MappingProxyType(dict(self.case_lifted_interior_norm)))
 
     def q_response(self, f_hz: ArrayLike) -> np.ndarray:
         """Real response of the ``Q`` applied (closed form of eq. 4.12, or 1).
@@ -236,9 +249,8 @@ def _certified(spec: IlcSpec, learning: Noncausal | None, loops: IlcLoops) -> Il
                          use_q=spec.use_q or fir is not None, bandwidth_hz=q_bandwidth_hz(betas, ts) if betas else None,
                          q_design=qd, robust_note=note, fir=fir)
     if fir is not None:
-        norms = lifted_convergence_norms(q, learning, loops.case_impulses, loops.lifted_samples)
-        filters = replace(filters, case_lifted_norm=norms)
-        lifted = norms.get(loops.nominal_id, float("nan"))
+        filters = replace(filters, **_lifted_norms(q, learning, loops))
+        lifted = filters.case_lifted_norm.get(loops.nominal_id, float("nan"))
     else:
         lifted = lifted_convergence_norm(q, learning, loops.nominal_impulse, loops.lifted_samples)
     cert = convergence_certificate(filters.q_response, learning.freqresp, loops.cases, spec.convergence_margin,
@@ -254,6 +266,22 @@ def _certified(spec: IlcSpec, learning: Noncausal | None, loops: IlcLoops) -> Il
                   for cid, pair in loops.cases.items() if pair is not None and not cert.case_passed(cid)
                   for f, tu in (pair,))
     return replace(filters, certificate=cert, peak_f_hz=peaks)
+
+
+def _lifted_norms(q: Noncausal, learning: Noncausal, loops: IlcLoops) -> dict:
+    """Full-trial and interior-block lifted norms of every stable case, and the worst one's end share.
+
+    The interior block leaves out twice the filters' total preview at each end: the samples where the
+    preview runs past the recorded error (zero padding) and the input learnt there acts after the trial.
+    """
+    n = loops.lifted_samples
+    trim = 2 * (q.preview_samples + learning.preview_samples)
+    full = lifted_convergence_norms(q, learning, loops.case_impulses, n)
+    interior = lifted_convergence_norms(q, learning, loops.case_impulses, n, trim=trim)
+    worst = max(full, key=full.get) if full else None
+    share = lifted_end_effect(q, learning, loops.case_impulses[worst], n, trim) if worst is not None else None
+    return dict(case_lifted_norm=full, case_lifted_interior_norm=interior, lifted_trim_samples=trim,
+                lifted_end_share=share)
 
 
 def nominal_plant_design(spec: IlcSpec, loops: IlcLoops, learning_model: str, *,

@@ -69,6 +69,10 @@ class RobustFirSpec:
         Worst violated design points added per case and round.
     max_rounds : int
         Most exchange rounds.
+    violation_tol : float
+        The exchange stops when no grid point violates its constraint by more (below it, the points added
+        only chase the solver's rounding). The nominal plant's cones carry that much margin, so that
+        ``|1 - Q L T_u| <= 1`` holds on its whole grid all the same (to ``1e-8``).
     f_min_hz : float
         Lowest design frequency [Hz] (below it every case's ``T_u`` is 1 to the grid's resolution and the
         nearly identical cones only degrade the interior-point solve; the certificate still checks them).
@@ -85,6 +89,7 @@ class RobustFirSpec:
     initial_stride: int = 400
     add_per_round: int = 3
     max_rounds: int = 20
+    violation_tol: float = 1e-6
     f_min_hz: float = 50.0
 
 
@@ -116,7 +121,8 @@ class RobustFirSolution:
     n_design_points : int
         Grid points over all cases on which the constraints hold (``Q > 0``, above ``f_min_hz``).
     max_violation : float
-        Largest constraint violation left on the grid.
+        Largest constraint violation left on the grid (the nominal plant's: of ``|1 - Q L T_u| <= 1`` itself,
+        without its hair of margin).
     binding_case : str
         Case whose growth constraint (eq. 4.9) carries the largest dual: the one that limits the learning.
     binding_f_hz : float
@@ -150,6 +156,7 @@ class _Case:
     f_hz: np.ndarray
     q: np.ndarray
     rows: np.ndarray
+    rows_ri: np.ndarray  # (2, n, taps): real and imaginary part of ``rows``, contiguous (real products)
 
 
 def _cases(cases: CaseResponses, q_fn: Callable[[np.ndarray], np.ndarray], spec: RobustFirSpec, ts_s: float) -> list[_Case]:
@@ -164,10 +171,15 @@ def _cases(cases: CaseResponses, q_fn: Callable[[np.ndarray], np.ndarray], spec:
         f, q, tu = f[keep], q[keep], tu[keep]
         rows = np.exp(-2j * np.pi * ts_s * np.outer(f, k)) * (q * tu)[:, None]
         # the nominal plant (first) is held to the strict eq. 4.9 (no component may grow), with a hair of
-        # margin that absorbs the solver's tolerance
-        out.append(_Case(case_id=cid, slack=-1e-8 if i == 0 else spec.slack, f_hz=f, q=q, rows=rows))
+        # margin (the exchange's tolerance) that the points between the active ones may use up
+        out.append(_Case(case_id=cid, slack=-spec.violation_tol if i == 0 else spec.slack, f_hz=f, q=q, rows=rows,
+                         rows_ri=np.ascontiguousarray(np.stack([rows.real, rows.imag]))))
     return out
 
+
+#: What the nominal plant's points may exceed its hair of margin by at the exchange's end (the solver's
+#: rounding where ``Q L T_u`` is nearly 0 and ``|1 - Q L T_u|`` is within it of 1 for every ``L``).
+_ROUNDING = 1e-8
 
 #: Below this ``Q`` a point's growth cone is taken in the homogeneous form ``m_h |L T_u| <= Re(L T_u)``.
 _Q_HOMOGENEOUS = 1e-3
@@ -228,8 +240,8 @@ def _objective(data: list[_Case], spec: RobustFirSpec) -> tuple[np.ndarray, np.n
 
 
 def _violation(c: _Case, l: np.ndarray, spec: RobustFirSpec) -> np.ndarray:
-    g = c.rows @ l
-    return np.abs(1 - g) + _point_margin(c.q, spec) * np.abs(g) - (1 + c.slack)
+    gr, gi = c.rows_ri @ l
+    return np.hypot(1 - gr, gi) + _point_margin(c.q, spec) * np.hypot(gr, gi) - (1 + c.slack)
 
 
 def _solve(data: list[_Case], active: list[np.ndarray], spec: RobustFirSpec, objective):
@@ -280,6 +292,22 @@ def _binding(data: list[_Case], active: list[np.ndarray], z: np.ndarray) -> tupl
     return where
 
 
+def _worst_peaks(v: np.ndarray, active: np.ndarray, n: int, tol: float) -> np.ndarray:
+    """The ``n`` largest local maxima of the violation ``v`` along the grid that exceed ``tol`` and are not active.
+
+    Neighbouring points of one violated peak carry nearly the same cone; adding the peaks only (one
+    point per violated lobe, largest first) cuts the exchange rounds without enlarging the solves.
+    """
+    left = np.r_[-np.inf, v[:-1]]
+    right = np.r_[v[1:], -np.inf]
+    peak = (v > tol) & (v >= left) & (v >= right)
+    peak[active] = False
+    cand = np.flatnonzero(peak)
+    if not cand.size:  # a violated point whose peak is active already: the worst violated ones
+        cand = np.setdiff1d(np.flatnonzero(v > tol), active)
+    return np.sort(cand[np.argsort(-v[cand], kind="stable")[:n]])
+
+
 def _band_contraction(c: _Case, l: np.ndarray, spec: RobustFirSpec) -> float:
     """Largest ``(|1 - Q L T_u| - (1 - Q)) / Q`` in the learning band (``|1 - L T_u|`` where ``Q = 1``)."""
     band = c.q >= spec.q_band
@@ -323,10 +351,9 @@ def robust_fir_learning(cases: CaseResponses, q_fn: Callable[[np.ndarray], np.nd
         viol, added = 0.0, 0
         for i, c in enumerate(data):
             v = _violation(c, x, spec)
-            viol = max(viol, float(v.max()))
-            bad = np.setdiff1d(np.flatnonzero(v > 1e-9), active[i])
-            if bad.size:
-                pick = bad[np.argsort(-v[bad])[:spec.add_per_round]]
+            viol = max(viol, float(v.max()) + min(c.slack, 0.0))  # the nominal's: against eq. 4.9 itself
+            pick = _worst_peaks(v, active[i], spec.add_per_round, spec.violation_tol + (_ROUNDING if i == 0 else 0.0))
+            if pick.size:
                 active[i] = np.union1d(active[i], pick)
                 added += pick.size
         if added == 0 or rounds >= spec.max_rounds:

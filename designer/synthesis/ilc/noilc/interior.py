@@ -168,8 +168,11 @@ class InteriorPoint:
         rd_rel = np.abs(r_d).max() / self.g_scale
         rp_rel = rmax  # rows are scaled by their limits: a fraction of the limit
         comp_rel = cmax / max(0.5 * j_cost, 1e-300)
+        # the certificate's duality-gap bound (sum over the rows, with the stationarity term)
+        gap_rel = (2.0 * csum + float(r_d @ r_d) / max(p.rho, 1e-300)) / max(j_cost, 1e-300)
         self.history.append({"iteration": it - 1, "mu": float(mu), "r_d": float(rd_rel),
-                             "r_p": float(rp_rel), "comp": float(comp_rel), "cost": j_cost})
+                             "r_p": float(rp_rel), "comp": float(comp_rel), "cost": j_cost,
+                             "gap": float(gap_rel)})
         return r_d, mu, rd_rel, rp_rel, comp_rel
 
     def _stops(self, rd_rel: float, rp_rel: float, comp_rel: float) -> bool:
@@ -263,6 +266,22 @@ class InteriorPoint:
         ops.advance(alpha, self.s_lo, self.s_hi, self.l_lo, self.l_hi, self._ds_lo, self._ds_hi, self._dl_lo,
                     self._dl_hi)
 
+    def _refined(self, r_d: np.ndarray, dv: np.ndarray, dw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One step of iterative refinement of the Newton solve ``(H + E' Sigma E) dv = -r_d - E' rho``.
+
+        As the barrier weights ``Sigma`` of the active rows grow (``l / s`` up to many decades above
+        ``H``), the Riccati solve loses digits and stationarity stalls at that rounding floor, short of
+        the certificate's duality gap. The residual of the system is exact from the outputs of ``dv``
+        (``H dv + E' Sigma E dv`` is one adjoint simulation), and a solve of it with the same
+        factorisation is the correction.
+        """
+        p = self.problem
+        q = self._qn.copy()
+        q[:, 0] += p.spec.error_weight * dw[:, 0]
+        q[:, 1:] += self._sig * dw[:, 1:]
+        ddv, ddw = self._solve(q, r_d + p.rho * dv)
+        return dv + ddv, dw + ddw
+
     # ----------------------------------------------------- element-wise
     def _barrier(self) -> None:
         ops.barrier(self._m_lo, self._m_hi, self.s_lo, self.s_hi, self.l_lo, self.l_hi, self._sig)
@@ -272,6 +291,7 @@ class InteriorPoint:
         ops.rhs(self._m_lo, self._m_hi, self.s_lo, self.s_hi, self.l_lo, self.l_hi, self._r_lo, self._r_hi,
                 self._c_lo, self._c_hi, self._qn[:, 1:])
         dv, dw = self._solve(self._qn, r_d)
+        dv, dw = self._refined(r_d, dv, dw)
         step = ops.direction(np.ascontiguousarray(dw[:, 1:]), self._m_lo, self._m_hi, self.s_lo, self.s_hi,
                              self.l_lo, self.l_hi, self._r_lo, self._r_hi, self._c_lo, self._c_hi, self._ds_lo,
                              self._ds_hi, self._dl_lo, self._dl_hi)
