@@ -95,3 +95,52 @@ def test_filter_shape_follows_the_spec(taps, preview):
                               RobustFirSpec(n_taps=taps, preview_samples=preview))
     assert sol.learning.causal.taps.size == taps and sol.learning.preview_samples == preview
     assert not sol.learning.is_offline
+
+
+def test_lifted_norm_end_effect_and_interior_block():
+    # The finite-trial map I - Q L T_u (zero padding at the trial's ends) is not a section of the Toeplitz
+    # operator of 1 - Q L T_u: at the end, L's preview reads past the recorded error. Its norm there does
+    # not shrink as the trial grows and its top singular vector sits in the last samples, while the interior
+    # block's norm is the frequency-domain bound max |1 - Q L T_u| (independent computation: the symbol on
+    # a dense grid) to the truncation of a finite section.
+    from designer.synthesis.ilc.certificate import lifted_convergence_norms, lifted_end_effect
+    from designer.synthesis.ilc.filters import q_ilc
+
+    f = _grid(3000)
+    cases = {"nominal": (f, _delay_loop(f, 2, 1.0, 0.3))}
+    betas = stop_band_betas(0.6, 2, TS)
+    sol = robust_fir_learning(cases, lambda x: q_ilc_response(betas, x, TS), TS,
+                              RobustFirSpec(n_taps=21, preview_samples=10))
+    q, lrn = q_ilc(betas, TS), sol.learning
+    bound = float(np.max(np.abs(1 - q_ilc_response(betas, f, TS) * lrn.freqresp(f) * cases["nominal"][1])))
+    trim = 2 * (q.preview_samples + lrn.preview_samples)
+    full, inner = [], []
+    for n in (200, 400):
+        h = np.r_[0.0, 0.0, 0.7 * 0.3 ** np.arange(n - 2)]  # impulse response of the loop: 0.7 z^-2 / (1 - 0.3 z^-1)
+        full.append(lifted_convergence_norms(q, lrn, {"c": h}, n)["c"])
+        inner.append(lifted_convergence_norms(q, lrn, {"c": h}, n, trim=trim)["c"])
+    assert bound <= 1 + tol(1e-8)
+    assert min(full) > 1.05 * bound  # the end block exceeds the frequency-domain bound ...
+    assert abs(full[1] - full[0]) <= tol(1e-6) * full[0]  # ... by the same amount for any trial length
+    assert max(inner) <= bound + tol(1e-6)
+    assert inner[1] >= bound - 1e-2
+    h = np.r_[0.0, 0.0, 0.7 * 0.3 ** np.arange(198)]
+    assert lifted_end_effect(q, lrn, h, 200, trim) >= 0.9
+
+
+def test_residual_bands_split_the_rms_by_band():
+    # reference values: two sines in different bands, the second left after learning; the bands' RMS add in
+    # quadrature to the time-domain RMS (Parseval), each sine's RMS is amplitude / sqrt(2)
+    from designer.synthesis.ilc.residual import residual_bands
+
+    n = 2640
+    t = np.arange(n) * TS
+    low, high = np.sin(2 * np.pi * 100 * t), 0.1 * np.sin(2 * np.pi * 3000 * t)
+    bands = residual_bands(low + high, high, TS, (0, 200, 1000, 5000, 13200), np.array([50.0, 3000.0]),
+                           np.array([0.1, 0.9]))
+    first = np.array([b.first_rms_tp for b in bands])
+    last = np.array([b.last_rms_tp for b in bands])
+    assert np.sqrt(np.sum(first ** 2)) == pytest.approx(np.sqrt(np.mean((low + high) ** 2)), rel=tol(1e-12))
+    np.testing.assert_allclose(first[[0, 2]], [1 / np.sqrt(2), 0.1 / np.sqrt(2)], rtol=tol(1e-12))
+    np.testing.assert_allclose(last[[0, 2]], [0.0, 0.1 / np.sqrt(2)], atol=tol(1e-12))
+    assert bands[0].rho_max == 0.1 and bands[2].rho_max == 0.9 and np.isnan(bands[1].rho_max)

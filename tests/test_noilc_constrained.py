@@ -193,3 +193,19 @@ def test_dense_block_fallback_gives_the_same_update(case, solutions, monkeypatch
     up = StructuredNoilc(p).update(case["e0"], case["u0"], case["z0"])
     assert _rel(up.du, solutions["auto"].du) <= tol(1e-9)
     assert up.kkt.worst <= tol(1e-10)
+
+
+def test_unpolished_interior_point_passes_the_certificate(case, solutions):
+    # The interior point alone (no active-set polish): its Newton solves are refined on the exact residual,
+    # so stationarity does not stall at the Riccati solves' rounding floor as the barrier weights grow; its
+    # answer passes the solver-independent certificate and is the dense lifted QP's optimum within the
+    # accuracy that certificate guarantees (independent solve: cvxpy + Clarabel, polished).
+    p = case["problem"]
+    law = StructuredNoilc(p, method="ipm", polish=False)
+    up = law.update(case["e0"], case["u0"], case["z0"])
+    assert up.solver == "structured-ipm" and not up.polished
+    assert up.kkt.worst <= 1e-6
+    ref = solutions["clarabel+polish"]
+    assert np.linalg.norm(up.du - ref.du) <= up.kkt.du_error_bound + ref.kkt.du_error_bound
+    assert abs(up.objective - ref.objective) <= up.kkt.duality_gap + ref.kkt.duality_gap
+    assert all(h["r_d"] <= tol(1e-6) for h in law.last_history[1:])

@@ -20,6 +20,7 @@ from designer.synthesis.ilc.certificate import ConvergenceCertificate, phase_rev
 from designer.synthesis.ilc.design import IlcDesign, IlcFilters
 from designer.synthesis.ilc.filters import REPORT_Q_BETAS, q_ilc_response
 from designer.synthesis.ilc.loops import IlcLoops
+from designer.synthesis.ilc.residual import ResidualBand, residual_bands
 from designer.synthesis.ilc.spec import IlcSpec
 from designer.trajectory.spiral import Trajectory
 
@@ -430,7 +431,8 @@ def _deployed_study_certificates(r: IlcReport) -> list[Certificate]:
     worst = min(others, key=others.get)
     out += [
         Certificate("deployed ILC: max-error reduction after 4 trials, nominal plant (simulated)",
-                    red[nid] >= _TARGET_NOMINAL, f"{red[nid]:.1%}", f">= {_TARGET_NOMINAL:.0%}", role="study"),
+                    red[nid] >= _TARGET_NOMINAL, f"{red[nid]:.1%}", f">= {_TARGET_NOMINAL:.0%}",
+                    _residual_note(_residual(r)), role="study"),
         Certificate("deployed ILC: max-error reduction after 4 trials, every stable perturbed case (simulated)",
                     others[worst] >= _TARGET_PERTURBED, f"min {others[worst]:.1%} ({worst})",
                     f">= {_TARGET_PERTURBED:.0%}", role="study"),
@@ -439,6 +441,33 @@ def _deployed_study_certificates(r: IlcReport) -> list[Certificate]:
                     ", ".join(c for c, ok in mono.items() if not ok), role="study"),
     ]
     return out
+
+
+#: Band edges of the residual-error split [Hz] (Nyquist closes the last band).
+_BAND_EDGES_HZ = (0.0, 200.0, 1000.0, 2000.0, 5000.0)
+
+
+def _residual(r: IlcReport) -> tuple[ResidualBand, ...]:
+    """The nominal plant's error of trial 1 and after 4 trials per band, with ``max |1 - Q L T_u|`` there."""
+    run, dep = r.study.deterministic_deployed, r.design.deployed
+    if run.stacked_error_tp is None or r.loops.cases.get(r.loops.nominal_id) is None:
+        return ()
+    n = run.first_error_tp.size
+    k = min(r.k4, run.stacked_error_tp.size // n - 1)
+    f, tu = r.loops.cases[r.loops.nominal_id]
+    rho = np.abs(1 - dep.q_response(f) * dep.learning.freqresp(f) * tu)
+    return residual_bands(run.stacked_error_tp[:n], run.stacked_error_tp[k * n:(k + 1) * n], dep.ts_s,
+                          (*_BAND_EDGES_HZ, 0.5 / dep.ts_s), f, rho)
+
+
+def _residual_note(bands: tuple[ResidualBand, ...]) -> str:
+    if not bands:
+        return ""
+    b = max(bands, key=lambda x: x.last_rms_tp)
+    return (f"the error left after 4 trials is largest in {b.f_lo_hz:.0f}-{b.f_hi_hz:.0f} Hz (RMS "
+            f"{b.first_rms_tp:.3g} -> {b.last_rms_tp:.3g} TP; max |1 - Q L T_u| there {b.rho_max:.3f}); per band: "
+            + ", ".join(f"{x.f_lo_hz:.0f}-{x.f_hi_hz:.0f} Hz {x.first_rms_tp:.3g} -> {x.last_rms_tp:.3g}"
+                        for x in bands))
 
 
 def _lifted_certificate(r: IlcReport) -> Certificate:
@@ -505,7 +534,8 @@ def _deployed_summary(r: IlcReport) -> dict:
     n_ok, n_stable = _stable_cases_passed(r)
     out = {"learning_model": r.spec.learning_model, "cases_certified": n_ok, "cases_stable": n_stable,
            "reduction_after_4_nominal": red[nid], "reduction_after_4_min_stable": min(red.values()),
-           "reduction_after_4": dict(red), "monotone_l2": r.case_monotone}
+           "reduction_after_4": dict(red), "monotone_l2": r.case_monotone,
+           "residual_bands": [b.to_dict() for b in _residual(r)]}
     fir = r.design.deployed.fir
     if fir is not None:
         sol = fir.chosen.solution

@@ -229,11 +229,33 @@ def lifted_convergence_norms(q: Noncausal, l: Noncausal, tu_impulses: Mapping[st
     ql = _lifted_ql(q, l, n)
     out = {}
     for cid, imp in tu_impulses.items():
-        op = _lifted_operator(ql, imp, n, trim)
-        m = op.shape[0]
-        sv = spla.svds(op, k=1, v0=np.ones(m) / np.sqrt(m), return_singular_vectors=False, tol=1e-10)
-        out[cid] = float(sv[0])
+        out[cid] = _interior_norm(ql, imp, n, trim) if trim > 0 else _top_singular(_lifted_operator(ql, imp, n, 0))[0]
     return out
+
+
+def _interior_norm(ql: np.ndarray, imp: ArrayLike, n: int, trim: int) -> float:
+    """Norm of the interior block of ``I - Q L T_u``, dense: its singular values cluster near 1, where a Lanczos
+    iteration converges slowly; the largest eigenvalue of the block's Gram matrix is one LAPACK call."""
+    h = np.r_[np.asarray(imp, float)[:n], np.zeros(max(0, n - np.size(imp)))]
+    sl = slice(trim, n - trim)
+    t_cols = sla.toeplitz(h, np.zeros(n))[:, sl]
+    block = -(ql[sl] @ t_cols)
+    block[np.diag_indices_from(block)] += 1.0
+    m = block.shape[0]
+    lam = sla.eigh(block.T @ block, eigvals_only=True, subset_by_index=[m - 1, m - 1])
+    return float(np.sqrt(max(lam[0], 0.0)))
+
+
+def _top_singular(op: spla.LinearOperator) -> tuple[float, np.ndarray]:
+    """Largest singular value and its right singular vector: Lanczos from a fixed start vector (reproducible),
+    the dense SVD of the operator's matrix when Lanczos does not converge (nearly equal leading values)."""
+    m = op.shape[0]
+    try:
+        _, sv, vt = spla.svds(op, k=1, v0=np.ones(m) / np.sqrt(m), tol=1e-10, maxiter=300)
+        return float(sv[0]), vt[0]
+    except spla.ArpackNoConvergence:
+        _, sv, vt = np.linalg.svd(op @ np.eye(m))
+        return float(sv[0]), vt[0]
 
 
 def _lifted_ql(q: Noncausal, l: Noncausal, n: int) -> np.ndarray:
@@ -279,9 +301,7 @@ def lifted_end_effect(q: Noncausal, l: Noncausal, tu_impulse: ArrayLike, n: int,
     end : int
         Samples at the trial's end.
     """
-    op = _lifted_operator(_lifted_ql(q, l, n), tu_impulse, n, 0)
-    _, _, vt = spla.svds(op, k=1, v0=np.ones(n) / np.sqrt(n), tol=1e-10)
-    v = vt[0]
+    _, v = _top_singular(_lifted_operator(_lifted_ql(q, l, n), tu_impulse, n, 0))
     return float(np.sum(v[n - end:] ** 2) / np.sum(v ** 2))
 
 
