@@ -36,6 +36,8 @@ _STEP_FRACTION = 0.995
 #: at tol leaves rows whose barrier weight is still between the active and the inactive scale, and
 #: the polish then misses the active set; this margin lets mu fall far enough for the polish.
 _FLOOR = 100.0
+#: Most steps of iterative refinement per Newton solve (they stop early once the correction stops shrinking).
+_REFINEMENTS = 3
 #: Complementarity (relative to the cost) at which nothing is left for the interior point to do.
 _COMP_FLOOR = 1e-12
 
@@ -267,7 +269,7 @@ class InteriorPoint:
                     self._dl_hi)
 
     def _refined(self, r_d: np.ndarray, dv: np.ndarray, dw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One step of iterative refinement of the Newton solve ``(H + E' Sigma E) dv = -r_d - E' rho``.
+        """Iterative refinement of the Newton solve ``(H + E' Sigma E) dv = -r_d - E' rho``.
 
         As the barrier weights ``Sigma`` of the active rows grow (``l / s`` up to many decades above
         ``H``), the Riccati solve loses digits and stationarity stalls at that rounding floor, short of
@@ -276,11 +278,19 @@ class InteriorPoint:
         factorisation is the correction.
         """
         p = self.problem
-        q = self._qn.copy()
-        q[:, 0] += p.spec.error_weight * dw[:, 0]
-        q[:, 1:] += self._sig * dw[:, 1:]
-        ddv, ddw = self._solve(q, r_d + p.rho * dv)
-        return dv + ddv, dw + ddw
+        last = np.inf
+        for _ in range(_REFINEMENTS):
+            q = self._qn.copy()
+            q[:, 0] += p.spec.error_weight * dw[:, 0]
+            q[:, 1:] += self._sig * dw[:, 1:]
+            ddv, ddw = self._solve(q, r_d + p.rho * dv)
+            size = float(np.abs(ddv).max())
+            if not size < last:  # refinement no longer converging: keep the last iterate
+                break
+            dv, dw, last = dv + ddv, dw + ddw, size
+            if size <= 1e-14 * max(float(np.abs(dv).max()), 1e-300):
+                break
+        return dv, dw
 
     # ----------------------------------------------------- element-wise
     def _barrier(self) -> None:
