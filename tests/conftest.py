@@ -49,6 +49,24 @@ def tol(value: float) -> float:
     return value * TOL_SCALE
 
 
+def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
+    """Workers for ``-n auto`` (pyproject's addopts): the cores this process may use, at most 4.
+
+    Each worker holds a few plant sets and solver workspaces (about 1 GB), and a
+    container may report more processors than it is allowed to run on.
+
+    Parameters
+    ----------
+    config : pytest.Config
+        The test session's configuration.
+    """
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(4, cores))
+
+
 @pytest.fixture(scope="session")
 def ts_s() -> float:
     """NSS sample time 1/26400 s."""

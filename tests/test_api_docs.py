@@ -72,3 +72,25 @@ def test_to_control_of_fir_and_improper_preview():
     assert num.size == 6 and den.size == 1  # z^5 (0.25 + 0.5 z^-1 + 0.25 z^-2) = 0.25 z^5 + 0.5 z^4 + 0.25 z^3
     f_hz = np.array([10.0, 3000.0])
     np.testing.assert_allclose(fir.to_control()(np.exp(2j * np.pi * f_hz * TS_S)), fir.freqresp(f_hz), rtol=tol(1e-10))
+
+
+@needs_example
+def test_fir_sections_filter_as_the_taps_or_are_withheld():
+    """An FIR's ``sos`` filters a signal as ``lfilter(taps, 1)`` does; a long stable inverse has none."""
+    import scipy.signal as sig
+
+    import designer
+
+    d = designer.load(EXAMPLE)
+    x = np.random.default_rng(0).standard_normal(2000)
+    firs = {n: f for n, f in d.filters.items()
+            if isinstance(f.system.causal if isinstance(f.system, Noncausal) else f.system, Fir)}
+    assert {"ilc.learning", "ilc.q_ilc", "feedforward.zpet_series"} <= set(firs)
+    for name, f in firs.items():
+        taps = np.asarray((f.system.causal if isinstance(f.system, Noncausal) else f.system).taps)
+        if f.sos is None:
+            assert taps.size > 100, name  # only long FIRs are withheld
+            continue
+        y_taps = sig.lfilter(taps, 1.0, x)
+        assert np.max(np.abs(sig.sosfilt(f.sos, x) - y_taps)) <= tol(1e-8) * np.max(np.abs(y_taps)), name
+    assert d.filters["feedforward.zpet_series"].sos is None

@@ -24,6 +24,7 @@ variants' ``equivalent``; see :mod:`designer.export.quantize`).
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -48,8 +49,11 @@ __all__ = ["LoadedFilter", "LoadedDesign", "load", "scipy_sos"]
 def scipy_sos(system: Zpk | Sos | Fir | Noncausal) -> np.ndarray | None:
     """The causal sections as a scipy SOS array ``(n, 6)`` (delay and preview not included), or None.
 
-    ``None`` for a continuous ``Zpk``. The delay (``Sos.delay_samples``) and
-    the preview (``Noncausal.preview_samples``) are separate integers.
+    ``None`` for a continuous ``Zpk``, and for an FIR whose factorisation into
+    sections does not reproduce its taps' response to ``1e-9`` of its peak (a
+    long FIR's zeros are ill-conditioned): filter such an FIR with its taps,
+    ``scipy.signal.lfilter(taps, 1.0, x)``. The delay (``Sos.delay_samples``)
+    and the preview (``Noncausal.preview_samples``) are separate integers.
 
     Parameters
     ----------
@@ -62,8 +66,23 @@ def scipy_sos(system: Zpk | Sos | Fir | Noncausal) -> np.ndarray | None:
         return None if system.ts_s is None else np.array(to_sos(system).sections)
     if isinstance(system, Sos):
         return np.array(system.sections)
-    taps = np.asarray(system.taps, float)
-    return sig.tf2sos(taps, np.r_[1.0, np.zeros(taps.size - 1)])
+    return _fir_sos(np.asarray(system.taps, float))
+
+
+def _fir_sos(taps: np.ndarray) -> np.ndarray | None:
+    # tf2sos drops leading taps within an absolute 1e-8 of zero (BadCoefficients warning):
+    # factored at unit peak tap that drops only taps below 1e-8 of the peak; the result is
+    # kept only if its response is the taps' (checked on a grid finer than the taps)
+    g = float(np.max(np.abs(taps))) or 1.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", sig.BadCoefficients)
+        sos = sig.tf2sos(taps / g, np.r_[1.0, np.zeros(taps.size - 1)])
+    sos[0, :3] *= g
+    w = np.linspace(0.0, np.pi, 8 * taps.size + 8)
+    h_taps = sig.freqz(taps, 1.0, worN=w)[1]
+    h_sos = sig.sosfreqz(sos, worN=w)[1]
+    ok = np.max(np.abs(h_sos - h_taps)) <= 1e-9 * max(float(np.max(np.abs(h_taps))), 1e-300)
+    return sos if ok else None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -80,7 +99,8 @@ class LoadedFilter:
         The python-control transfer function (``dt`` = the sample time, 0 if
         continuous; a preview makes it improper); ``None`` for a two-sided filter.
     sos : numpy.ndarray or None
-        Causal sections for ``scipy.signal.sosfilt`` (see :func:`scipy_sos`).
+        Causal sections for ``scipy.signal.sosfilt`` (see :func:`scipy_sos`;
+        ``None`` for a long FIR: filter with its taps).
     input_unit, output_unit, description : str
         As the record states.
     """
