@@ -112,7 +112,6 @@ def test_noilc_error_norm_non_increasing_on_nominal_model(result):
     assert certs["NOILC: deterministic error norm non-increasing on the nominal model"].passed
 
 
-@pytest.mark.xfail(reason="open defect: the structured constrained NOILC update stops at a relative duality gap of about 5e-6, above the sharpened certificate's 1e-6, so the update is refused (the PIQP fallback that would re-solve it is too slow for this test)", strict=False)
 def test_constrained_limits_respected_in_simulation(result):
     s = result.summary["compare"]["noilc_constrained"]
     lim = s["limits"]

@@ -77,9 +77,9 @@ def test_full_length_reference_is_piqp_on_the_sparse_qp(case):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="open defect: at full length the tight-band update is not yet solved and certified "
-                          "(the structured solver stops above the certificate's gap; the PIQP fallback is slow)",
-                   strict=False)
+@pytest.mark.xfail(reason="open defect: at full length the tight-band interior point jams (steps of about 0.01, "
+                          "the primal residual stalls near twice the band) and reaches its iteration limit; the "
+                          "PIQP fallback is slow", strict=False)
 def test_full_length_tight_error_band_is_solved_and_certified():
     """A band of 2 % of the unconstrained update's largest error at N = 26 400: whichever path answers (the
     structured solver, or PIQP when the structured answer fails its certificate), the update is certified and
