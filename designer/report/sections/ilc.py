@@ -141,7 +141,9 @@ def _fir_text(r: IlcReport) -> str:
             f"{sol.status}, duality gap {sol.duality_gap:.1e}, {sol.iterations} iterations in {sol.rounds} exchange "
             f"rounds, {sol.solve_time_s:.1f} s; {sol.n_active} active cones on {sol.n_design_points} grid points, "
             f"certified on {n_cert} points; the growth constraint with the largest dual (what limits the learning) "
-            f"is {sol.binding_case} near {sol.binding_f_hz:.0f} Hz" + (f"; {fir.note}" if fir.note else ""))
+            f"is {sol.binding_case} near {sol.binding_f_hz:.0f} Hz" + (" (the nominal plant's own: its learnability "
+            "binds, not the other cases)" if sol.binding_case == r.loops.nominal_id else "")
+            + (f"; {fir.note}" if fir.note else ""))
 
 
 def _tradeoff_table(r: IlcReport) -> Table:
