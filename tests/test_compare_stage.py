@@ -101,7 +101,9 @@ def test_zpet_ilc_numbers_are_the_ilc_stage_numbers(result):
         assert s["compare"][v]["deterministic"]["l2_tp"][0] == det["l2_tp"][0]
 
 
-@pytest.mark.xfail(reason="open defect: the structured constrained NOILC update stops at a relative duality gap of about 5e-6, above the sharpened certificate's 1e-6, so the update is refused (the PIQP fallback that would re-solve it is too slow for this test)", strict=False)
+@pytest.mark.xfail(reason="open: the constrained update is now solved and certified (KKT, gap <= 1e-6), but under "
+                          "limits at 90 % of the unconstrained peak current the QP's optimum leaves an error about "
+                          "900 x the first trial's on this loop; under investigation", strict=False)
 def test_noilc_error_norm_non_increasing_on_nominal_model(result):
     s = result.summary["compare"]
     for v in ("noilc", "noilc_constrained"):
@@ -172,7 +174,8 @@ def test_infeasible_constraint_set_is_reported(result, monkeypatch):
     assert not bad.passed and "PrimalInfeasible" in bad.note
 
 
-@pytest.mark.xfail(reason="open defect: on the merged loops the robust NOILC variants are not all run or not all converging in this short form; under investigation", strict=False)
+@pytest.mark.xfail(reason="open: in this short form the nominal NOILC weights converge on every stable case too, so "
+                          "the contrast the test asserts does not arise; under investigation", strict=False)
 def test_robust_noilc_converges_on_every_stable_case(result):
     """The robust design beside the nominal one: certified on every stable perturbed plant, and in the trials
     on those plants its error norm does not grow (``compare.noilc_robust.robust.<case>.converging``), where the
@@ -198,7 +201,6 @@ def test_robust_noilc_converges_on_every_stable_case(result):
                  ].passed
 
 
-@pytest.mark.xfail(reason="open defect: with variants=('noilc',) the stage no longer adds noilc_robust to the summary (KeyError)", strict=False)
 def test_robust_design_without_weights_is_reported(result, monkeypatch):
     """A robust design that finds no certified weights is a failed study check; the other variants still run."""
     import designer.pipeline.stages.noilc_compare as stage

@@ -202,7 +202,8 @@ def _norms_table(study: CompareStudy, summary: Mapping) -> Table:
 
 def _cost_table(summary: Mapping, timings: Mapping) -> Table:
     rows = []
-    for v in (v for v in VARIANTS if v in summary):
+    # a variant that did not run (its robust design found no weights: status only) has no update cost
+    for v in (v for v in VARIANTS if v in summary and v in timings):
         d_, z_, t_, c_ = (summary[v].get("deterministic", {}), summary[v].get("noisy", {}), timings[v],
                           summary[v]["update_cost"])
         rows.append((LABEL[v],

@@ -341,11 +341,7 @@ def robust_fir_learning(cases: CaseResponses, q_fn: Callable[[np.ndarray], np.nd
     """
     data = _cases(cases, q_fn, spec, ts_s)
     objective = _objective(data, spec)
-    # first active set: a coarse stride, and the violation peaks of the unconstrained optimum (no solve)
-    x_free = np.linalg.solve(objective[0], -objective[1])
-    active = [np.union1d(np.arange(0, c.f_hz.size, spec.initial_stride),
-                         _worst_peaks(_violation(c, x_free, spec), np.zeros(0, int), spec.add_per_round,
-                                      spec.violation_tol)) for c in data]
+    active = [np.arange(0, c.f_hz.size, spec.initial_stride) for c in data]
     t0, iters, rounds = time.perf_counter(), 0, 0
     while True:
         used = list(active)
