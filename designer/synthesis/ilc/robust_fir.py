@@ -72,7 +72,7 @@ class RobustFirSpec:
     violation_tol : float
         The exchange stops when no grid point violates its constraint by more (below it, the points added
         only chase the solver's rounding). The nominal plant's cones carry that much margin, so that
-        ``|1 - Q L T_u| <= 1`` holds on its whole grid all the same (to ``1e-8``).
+        ``|1 - Q L T_u| <= 1`` holds on its whole grid all the same.
     f_min_hz : float
         Lowest design frequency [Hz] (below it every case's ``T_u`` is 1 to the grid's resolution and the
         nearly identical cones only degrade the interior-point solve; the certificate still checks them).
@@ -176,10 +176,6 @@ def _cases(cases: CaseResponses, q_fn: Callable[[np.ndarray], np.ndarray], spec:
                          rows_ri=np.ascontiguousarray(np.stack([rows.real, rows.imag]))))
     return out
 
-
-#: What the nominal plant's points may exceed its hair of margin by at the exchange's end (the solver's
-#: rounding where ``Q L T_u`` is nearly 0 and ``|1 - Q L T_u|`` is within it of 1 for every ``L``).
-_ROUNDING = 1e-8
 
 #: Below this ``Q`` a point's growth cone is taken in the homogeneous form ``m_h |L T_u| <= Re(L T_u)``.
 _Q_HOMOGENEOUS = 1e-3
@@ -352,7 +348,7 @@ def robust_fir_learning(cases: CaseResponses, q_fn: Callable[[np.ndarray], np.nd
         for i, c in enumerate(data):
             v = _violation(c, x, spec)
             viol = max(viol, float(v.max()) + min(c.slack, 0.0))  # the nominal's: against eq. 4.9 itself
-            pick = _worst_peaks(v, active[i], spec.add_per_round, spec.violation_tol + (_ROUNDING if i == 0 else 0.0))
+            pick = _worst_peaks(v, active[i], spec.add_per_round, spec.violation_tol)
             if pick.size:
                 active[i] = np.union1d(active[i], pick)
                 added += pick.size
