@@ -186,7 +186,8 @@ def test_stage_summary_coefficients_and_report(frd_run):
     assert [m["notched"] for m in s["shaping"]["identified_modes"]] == [False, True, True, True, True]
     json.loads(canonical_json(s))
     c = frd_run.coefficients["dob"]
-    for tag in ("shaped", "standard"):
+    assert "standard" not in c  # the deployed design only
+    for tag in ("shaped",):
         assert c[tag]["pd"]["form"] == "zpk" and c[tag]["q_gni_inv"]["units"] == {"input": "track", "output": "A"}
     out = frd_run.outputs["dob"]
     assert all(x.passed for x in out.certificates), [x for x in out.certificates if not x.passed]

@@ -101,12 +101,14 @@ def test_data_record(nss_run):
     assert d.shaped_q_cutoff_hz == d.q_robust.f_c_hz
     ss = d.shaped.ss()
     assert ss.input_names == ("r", "m") and ss.output_names == ("i", "u", "c", "ustar")
-    assert set(d.export_filters()) >= {"shaped_pd", "shaped_shaping", "shaped_q_gni_inv", "standard_notch"}
+    assert set(d.export_filters()) >= {"shaped_pd", "shaped_shaping", "shaped_q_gni_inv"}
+    assert not any(k.startswith("standard") for k in d.export_filters())  # the baseline is a study
 
 
 def test_coefficients(nss_run):
     c = nss_run.coefficients["dob"]
-    for tag in ("shaped", "standard"):
+    assert "standard" not in c  # the coefficient files describe the deployed design only
+    for tag in ("shaped",):
         rec = c[tag]
         for name in ("pd", "q", "q_gni_inv", "q_delay"):
             assert rec[name]["ts_s"] == pytest.approx(1 / 26400, rel=tol(1e-6))
@@ -114,7 +116,7 @@ def test_coefficients(nss_run):
         assert rec["pd"]["units"] == {"input": "track", "output": "A"}
         assert rec["q_gni_inv"]["units"] == {"input": "track", "output": "A"}
     assert c["shaped"]["delay_added_samples"] == 2 and c["shaped"]["delay_total_samples"] == 3
-    assert c["shaped"]["shaping"]["form"] == "sos" and "notch" in c["standard"]
+    assert c["shaped"]["shaping"]["form"] == "sos"
     assert [n["f_hz"] for n in c["notches"]] == [4100.0, 5000.0, 8200.0, 12300.0]
     # The shaping SOS reproduces the designed filter.
     d = nss_run.outputs["dob"].data

@@ -10,7 +10,8 @@ the top-level package) reads the file a ``designer run`` wrote and returns a
   SOS array, units and description;
 * ``plants``: the plant and its perturbed set, rebuilt from the problem the
   file echoes (the catalogue is deterministic, so the models are the run's);
-* ``controllers``: the shaped and standard DOB controllers rebuilt from
+* ``controllers``: the DOB controllers of the file (``shaped``, the deployed
+  one; ``standard`` too in a file that carries that record) rebuilt from
   their exported filters (``Q G_ni^-1`` exactly as exported);
 * ``closed_loops``: per controller and plant case, the closed loop
   (inputs ``r, w, d, n``; outputs ``y, m, i``), a :class:`StateSpace` with

@@ -35,10 +35,14 @@ REQUIRES: tuple[str, ...] = ("plant",)
 
 
 def _coefficients(d: DobDesign, plant: PlantModel) -> dict:
-    """The ``dob`` records of ``coefficients.json``: both controllers' filters, the notches, ``G_s(s)``."""
+    """The ``dob`` records of ``coefficients.json``: the deployed controller's filters, the notches, ``G_s(s)``.
+
+    The standard baseline is a study (report and summary): the coefficient
+    files describe the deployed design only.
+    """
     iu, ou = plant.input_unit, plant.output_unit
     out = {}
-    for tag, c, fc in (("shaped", d.shaped, d.shaped_q_cutoff_hz), ("standard", d.standard, d.standard_q_cutoff_hz)):
+    for tag, c, fc in (("shaped", d.shaped, d.shaped_q_cutoff_hz),):
         rec = {
             "pd": filter_record(c.pd, ou, iu, "G_PD (Fig. 3.16): PD with derivative filter, e = r - m -> u*"),
             "q": filter_record(c.q, iu, iu, "Q filter (eq. 3.9-3.10), bilinear, f_c = 1/(2 pi tau)"),

@@ -105,8 +105,7 @@ def header_notes(ctx: RunContext, names: list[str]) -> HeaderNotes:
     design: tuple[str, ...] = ()
     dob = ctx.results["dob"].data if "dob" in ctx.results else None
     if dob is not None and hasattr(dob, "deploy"):
-        design = design_lines(str(dob.deploy), getattr(dob, "shaped_q_cutoff_hz", None),
-                              getattr(dob, "standard_q_cutoff_hz", None))
+        design = design_lines(str(dob.deploy), getattr(dob, "shaped_q_cutoff_hz", None))
     return HeaderNotes(filters=filter_notes(coeffs, names), interconnection=interconnection_lines(names),
                        design=design)
 

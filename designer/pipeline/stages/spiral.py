@@ -80,9 +80,8 @@ def run(ctx: RunContext) -> StageOutput:
     w_to_y = {k: closed_loop(pss, c.ss()).select(inputs="w", outputs="y") for k, c in ctrls.items()}
     coeffs = {"feedforward": {
         "zpet": filter_record(zp["shaped"].zpet, "track", "track", "G_ZPET of the shaped loop (eq. 3.30, Fig. 3.17)"),
-        "zpet_standard": filter_record(zp["standard"].zpet, "track", "track", "G_ZPET of the standard-DOB baseline"),
-    }}
-    for tag, key in (("shaped", "zpet_series"), ("standard", "zpet_standard_series")):
+    }}  # the standard-DOB baseline's ZPET is a study: not in the coefficient files
+    for tag, key in (("shaped", "zpet_series"),):
         if zp[tag].series is not None:
             coeffs["feedforward"][key] = filter_record(
                 zp[tag].series, "track", "track", f"series inverse of the {tag} loop's zeros far outside the unit "

@@ -190,14 +190,15 @@ class DobDesign:
         return (self.q_standard_robust if self.deploy == "robust" else self.q_standard).f_c_hz
 
     def export_filters(self) -> dict[str, Zpk | Sos]:
-        """Filters of both controllers for the DSP export (``{name: Zpk | Sos}``).
+        """Filters of the deployed controller for the DSP export (``{name: Zpk | Sos}``).
 
-        ``shaped`` is the deployed controller (the replica is not exported).
-        ``G_ni`` itself (double pole at ``z = 1``) is not exported; the DOB runs
+        ``shaped`` is the deployed controller; the replica and the standard
+        baseline are studies (report and summary), not exported. ``G_ni``
+        itself (double pole at ``z = 1``) is not exported; the DOB runs
         ``Q G_ni^-1`` and ``Q`` with the delay ``z^-m`` of ``q_delay``.
         """
         out = {}
-        for tag, c in (("shaped", self.shaped), ("standard", self.standard)):
+        for tag, c in (("shaped", self.shaped),):
             out[f"{tag}_pd"] = c.pd
             out[f"{tag}_q_gni_inv"] = c.q_gni_inv
             out[f"{tag}_q_delay"] = c.q_delay
