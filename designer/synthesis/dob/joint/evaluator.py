@@ -102,6 +102,25 @@ class StructureEvaluator:
         self.seg_start = st
         self.seg_end = np.concatenate([st[1:], [self.grid.size]])
         self.th_ref = np.array([2 * np.pi * spec.phase_ref_hz * self.ts])
+        self._sdob_pts: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def sdob_points(self, delay: int, idx: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``SdobLimit.points`` of the live grid or of its points ``idx`` (kept for reuse).
+
+        Parameters
+        ----------
+        delay : int
+            Added delay ``m``.
+        idx : numpy.ndarray of int, optional
+            Points (default all).
+        """
+        key = (delay, None if idx is None else np.asarray(idx).tobytes())
+        if key not in self._sdob_pts:
+            if len(self._sdob_pts) > 64:  # the point sets of a coordinate search change slowly: keep the recent ones
+                self._sdob_pts = {k: v for k, v in self._sdob_pts.items() if k[1] is None}
+            sel = slice(None) if idx is None else idx
+            self._sdob_pts[key] = self.sdob.points(self.grid, delay, sel)
+        return self._sdob_pts[key]
 
     def box(self, i: int, cap: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
         """Ranges ``(zeta, x, centre factor)`` of candidate ``i`` with ``x <= cap`` (equal ends: fixed)."""
@@ -166,7 +185,7 @@ class StructureEvaluator:
         ft = max_tau_cutoff(g.w_rad_s[sel], d, fam, self.bound, self.f_max / fam.kappa)
         lag = -np.degrees(np.angle(self.response(st.modes, p, self.th_ref)[:, 0]))
         if self.sdob is not None:
-            pts = self.sdob.points(g, st.delay, sel)
+            pts = self.sdob_points(st.delay, idx)
             if best_only and ft.size > 1:
                 ft = self._best_cutoffs(st, pts, dc, fam, ft, lag)
             else:
@@ -207,7 +226,7 @@ class StructureEvaluator:
             dc = rot[st.delay]
             ft = max_tau_cutoff(g.w_rad_s[sel], np.abs(dc), fam, self.bound, self.f_max / fam.kappa)
             if self.sdob is not None:
-                pts = self.sdob.points(g, st.delay, sel)
+                pts = self.sdob_points(st.delay, idx)
                 ft = np.array([self.sdob.cutoff(pts, row, fam, self.bound, f)[0] if f > 0 else 0.0
                                for row, f in zip(dc, ft)])
             out.append(self._objective(st, fam.kappa * ft, lag))
@@ -250,7 +269,7 @@ class StructureEvaluator:
         hs = [np.log(fam.mag2((self.grid.w_rad_s / (2 * np.pi * f)) ** 2)) + ld for f in f_taus]
         h = np.max(hs, axis=0) - 2 * np.log(self.bound)
         if self.sdob is not None:
-            pts = self.sdob.points(self.grid, st.delay, slice(None))
+            pts = self.sdob_points(st.delay)
             hv = [2 * np.log(self.sdob.abs(pts, dc, fam, f) + 1e-300) for f in f_taus]
             h = np.maximum(h, np.max(hv, axis=0) - 2 * np.log(self.sdob.s))
         return h
@@ -280,7 +299,7 @@ class StructureEvaluator:
         s_peak = float("nan")
         if self.sdob is not None and f_tau > 0:
             dc = self.delta(st, pp)
-            pts = self.sdob.points(self.grid, st.delay, slice(None))
+            pts = self.sdob_points(st.delay)
             f_sg = float(max_tau_cutoff(self.grid.w_rad_s, np.abs(dc)[None], fam, self.bound,
                                         self.f_max / fam.kappa)[0])
             if f_tau < f_sg:

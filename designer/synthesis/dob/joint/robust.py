@@ -39,7 +39,9 @@ from itertools import combinations
 import numpy as np
 
 from designer.plants.spec import PlantModel
-from designer.synthesis.dob.joint.evaluate import design_grid
+from designer.synthesis.dob.joint.evaluate import design_grid, subset_grid
+from designer.synthesis.dob.joint.evaluator import StructureEvaluator
+from designer.synthesis.dob.joint.local import coordinate_search
 from designer.synthesis.dob.joint.nlp import F_REF_HZ
 from designer.synthesis.dob.joint.search import StructureProblem
 from designer.synthesis.dob.joint.spec import (DobJointSpec, JointDesign, Structure, StructureCounts, StructureRecord,
@@ -206,8 +208,8 @@ def _start_params(problem: StructureProblem, modes: tuple[int, ...]) -> np.ndarr
 
 
 def robust_optimum(problem: StructureProblem, max_optimised: int = 60, floor_hz: float = 10.0,
-                   splits: Sequence[int] = (1,), sweeps: int = 1, polish: int = 4, polish_starts: int = 3
-                   ) -> RobustOptimum:
+                   splits: Sequence[int] = (1,), sweeps: int = 1, polish: int = 4, polish_starts: int = 3,
+                   close: bool = False) -> RobustOptimum:
     """Branch and bound over every structure with a budget of optimisations (module doc).
 
     Parameters
@@ -227,6 +229,9 @@ def robust_optimum(problem: StructureProblem, max_optimised: int = 60, floor_hz:
         The best structures re-optimised at the end with ``polish_starts`` starts and two sweeps.
     polish_starts : int
         Starts of the re-optimisation (from 3 on with the generic wide starts).
+    close : bool
+        Optimise every structure left open when the budget is spent
+        (:func:`_close`): then no structure stays open.
     """
     t0 = time.perf_counter()
     items = _structures(problem)
@@ -254,6 +259,8 @@ def robust_optimum(problem: StructureProblem, max_optimised: int = 60, floor_hz:
         if d.q_cutoff_hz >= floor_hz and (best is None or d.objective > best.objective):
             best = d
     records, best = _polish(problem, records, best, polish, polish_starts, floor_hz)
+    if close:
+        records, best = _close(problem, records, best, floor_hz, polish_starts)
     inc = best.objective if best is not None else -np.inf
     records = [replace(r, status="pruned") if r.status == "open" and r.bound <= inc + 1e-9 else r for r in records]
     top = max([r.bound for r in records if r.status != "pruned"] + [inc])
@@ -278,6 +285,56 @@ def _polish(problem: StructureProblem, records: list[StructureRecord], best: Joi
                    q_cutoff_hz=done[r.structure].q_cutoff_hz if done[r.structure].objective > r.objective
                    else r.q_cutoff_hz) if r.structure in done else r for r in records]
     return out, best
+
+
+def _close(problem: StructureProblem, records: list[StructureRecord], best: JointDesign | None, floor_hz: float,
+           polish_starts: int) -> tuple[list[StructureRecord], JointDesign | None]:
+    """Optimise every open structure whose bound exceeds the best ``J`` (in decreasing bound; the closing pass).
+
+    Each one is warm-started from the best parameters found for its notch set (or the eq. 3.25 fit), improved
+    by one sweep of the coordinate search on the screening points (every fourth point of each plant and its
+    resonance peaks, :func:`_screen`), and its value is the exact one on the whole grid
+    (:meth:`~designer.synthesis.dob.joint.evaluator.StructureEvaluator.design`). A structure that beats the
+    best design is re-optimised with ``polish_starts`` starts on the whole grid. Structures whose bound falls
+    to the best ``J`` meanwhile are pruned.
+    """
+    todo = sorted((n for n, r in enumerate(records) if r.status == "open"), key=lambda n: (-records[n].bound, n))
+    if not todo:
+        return records, best
+    ev, screen = problem.ev, _screen(problem)
+    sp = problem.spec
+    warm: dict[tuple[int, ...], tuple[float, np.ndarray]] = {}
+    out = list(records)
+    for n in todo:
+        r = out[n]
+        st = r.structure
+        inc = best.objective if best is not None else -np.inf
+        if r.bound <= inc + 1e-9:
+            out[n] = replace(r, status="pruned")
+            continue
+        known = problem.result_params(st)
+        if known is None:
+            known = warm.get(tuple(st.modes), (0.0, None))[1]
+        p0 = known.copy() if known is not None else ev.params(x=np.minimum(ev.x_start, sp.x_max))[0]
+        p = coordinate_search(screen, st, p0, sp.x_max, 1)[0] if st.modes else p0
+        d = ev.design(st, p, f"{problem.label}: {st.describe(problem.cands)}",
+                      "coordinate search on the screening points, value on the whole grid")
+        if tuple(st.modes) not in warm or d.objective > warm[tuple(st.modes)][0]:
+            warm[tuple(st.modes)] = (d.objective, p.copy())
+        if d.q_cutoff_hz >= floor_hz and (best is None or d.objective > best.objective):
+            d2 = problem.optimise(st, ipopt=False, n_starts=polish_starts, sweeps=2)
+            d = d2 if d2.objective > d.objective else d
+            best = d
+        out[n] = replace(r, status="optimised", objective=d.objective, q_cutoff_hz=d.q_cutoff_hz)
+    return out, best
+
+
+def _screen(problem: StructureProblem) -> StructureEvaluator:
+    """The search's evaluator on its screening points (every fourth point per plant and its resonance peaks)."""
+    ev = problem.ev
+    grid = subset_grid(ev.grid, problem.bounds.points(4), " (screening points)")
+    return StructureEvaluator(grid, ev.cands, ev.spec, ev.tune_centre, ev.tune_zeta, ev.x_start, ev.label,
+                              None if ev.sdob is None else ev.sdob.max_db)
 
 
 def cutoff_reachable(problem: StructureProblem, target_hz: float,
