@@ -27,6 +27,7 @@ from designer.plants.spec import PlantSpec, build_plant
 from designer.synthesis.dob.controller import nominal_double_integrator
 from designer.synthesis.dob.joint.certify import certify_design
 from designer.synthesis.dob.joint.evaluate import design_grid, log_design_grid
+from designer.synthesis.dob.joint.robust import robust_optimum
 from designer.synthesis.dob.joint.search import StructureProblem, fixed_design
 from designer.synthesis.dob.joint.spec import DobJointSpec, Structure, candidate_modes
 from designer.synthesis.dob.notch import Notch
@@ -178,6 +179,22 @@ def test_bound_never_below_exhaustive_cutoff(small):
             p[:, 2, i] = rng.uniform(1 - spec.centre_range, 1 + spec.centre_range, n)
         fc = ev.evaluate(st, p)[1]
         assert np.max(fc) > 0 and fub >= np.max(fc) * (1 - 1e-9)
+
+
+def test_closing_pass_leaves_no_structure_open(small):
+    """With a budget of one optimisation the closing pass optimises every structure its bound does not prune."""
+    plant, spec, cands, grid = small
+    pr = StructureProblem(grid, cands, spec, True, True, 40, None, "small", 1, s_dob_max_db=7.0)
+    base = robust_optimum(pr, max_optimised=1, floor_hz=10.0, polish=0)
+    pr = StructureProblem(grid, cands, spec, True, True, 40, None, "small", 1, s_dob_max_db=7.0)
+    full = robust_optimum(pr, max_optimised=1, floor_hz=10.0, polish=0, close=True)
+    assert base.n_open > 0
+    assert full.n_open == 0 and full.covered
+    assert full.best.objective >= base.best.objective
+    closed = [r for r in full.records if r.closing]
+    assert closed and all(r.status == "optimised" and np.isfinite(r.objective) for r in closed)
+    # a closing value is a design of its structure: never above the structure's valid bound
+    assert all(r.objective <= r.bound + 1e-9 for r in closed)
 
 
 def test_sdob_cutoff_is_feasible_and_tight(small):

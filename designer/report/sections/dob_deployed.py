@@ -68,6 +68,15 @@ def _open_text(j: JointDeployment) -> str:
             f"the best found, proven optimal only against the {opt.n_pruned} pruned structures.")
 
 
+def _budget_text(opt) -> str:
+    """How the structures beyond the budget of optimisations were treated."""
+    closing = sum(1 for r in opt.records if r.status == "optimised" and r.closing)
+    if closing:
+        return (f" ({closing} of the optimised ones beyond the budget of optimisations, by the closing pass: one "
+                f"sweep of the coordinate search on the screening points, value on the whole grid)")
+    return " when the budget of optimisations was spent" if opt.n_open else ""
+
+
 def deployed_text(d: DobDesign, dspec: DobSpec, lspec: LoopSpec) -> Text:
     """The paragraph on the deployed DOB.
 
@@ -86,6 +95,12 @@ def deployed_text(d: DobDesign, dspec: DobSpec, lspec: LoopSpec) -> Text:
     n_rec = len(opt.records)
     gap = (f"; the structures not pruned have bounds up to J = {opt.bound_objective:.4f}, so a better design may "
            f"exist within them" if opt.bound_objective > des.objective + 1e-9 else "")
+    if opt.n_open == 0 and gap:
+        gap = (f". Every structure is thus optimised or pruned: the deployed design is the best of the structures' "
+               f"continuous optima, each of them local (coordinate search from warm starts; the problem is not "
+               f"convex), not a proven global optimum: the optimised structures' box bounds reach J = "
+               f"{opt.bound_objective:.4f} (they let every grid point take its own notch parameters within the box, "
+               f"so they are valid but not tight)")
     reach = ""
     if j.reach is not None:
         r = j.reach
@@ -102,7 +117,7 @@ def deployed_text(d: DobDesign, dspec: DobSpec, lspec: LoopSpec) -> Text:
         f"(1/(2 pi tau) = {des.tau_cutoff_hz:.1f} Hz), set by the {des.binding} limit; J = {des.objective:.4f}. "
         f"Branch and bound over {n_rec} structures: {opt.n_optimised} optimised, {opt.n_pruned} proved unable to "
         f"beat it by their bound (valid over each structure's whole box, on every grid point), {opt.n_open} left "
-        f"open when the budget of optimisations was spent{gap}. Search {j.times_s.get('search_s', np.nan):.1f} s."
+        f"open{_budget_text(opt)}{gap}. Search {j.times_s.get('search_s', np.nan):.1f} s."
         f"{_open_text(j)}{reach} {_binding_text(j)}"
         f"\n\nIts PD, designed with the [loop] limits on every case: crossover {j.pd.crossover_hz:.1f} Hz; "
         f"closed loop stable for {lc.n_stable}/{lc.n_total} cases (poles of closed_loop(plant, controller)); worst "
@@ -211,6 +226,7 @@ def deployed_summary(d: DobDesign) -> dict:
             "q_cutoff_hz": des.q_cutoff_hz, "tau_cutoff_hz": des.tau_cutoff_hz, "objective": des.objective,
             "binding": des.binding, "s_dob_max_db": j.s_dob_max_db, "search": {
                 "optimised": opt.n_optimised, "pruned": opt.n_pruned, "open": opt.n_open,
+                "closing": sum(1 for r in opt.records if r.status == "optimised" and r.closing),
                 "bound_objective": opt.bound_objective, "covered": opt.covered,
                 "open_structures": [{"structure": r.structure.describe(j.candidates), "bound": r.bound,
                                      "cutoff_bound_hz": r.cutoff_bound_hz}

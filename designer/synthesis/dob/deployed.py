@@ -164,7 +164,7 @@ def deploy_dob(plant: PlantModel, replica: DobDesign, joint_spec: DobJointSpec, 
     problem = joint_problem(plant, spec, shaping_spec,
                             dob_spec.sensitivity_peak_max_db - dob_spec.sensitivity_guard_db, replica.cases)
     opt = robust_optimum(problem, max_optimised=spec.deploy_max_optimised, floor_hz=dob_spec.cutoff_min_hz,
-                         polish=spec.deploy_polish)
+                         polish=spec.deploy_polish, close=spec.deploy_close)
     times = {"search_s": time.perf_counter() - t0}
     ts, k0 = plant.ts_s, plant.nominal_gain
     cases = list(replica.cases)

@@ -293,9 +293,10 @@ def _close(problem: StructureProblem, records: list[StructureRecord], best: Join
 
     Each one is warm-started from the best parameters found for its notch set (or the eq. 3.25 fit), improved
     by one sweep of the coordinate search on the screening points (every fourth point of each plant and its
-    resonance peaks, :func:`_screen`), and its value is the exact one on the whole grid
-    (:meth:`~designer.synthesis.dob.joint.evaluator.StructureEvaluator.design`). A structure that beats the
-    best design is re-optimised with ``polish_starts`` starts on the whole grid. Structures whose bound falls
+    resonance peaks, :func:`_screen`), and its value is the exact ladder cutoff on the whole grid (a cutoff
+    meeting both limits at every point). A structure that beats the best design is re-optimised with
+    ``polish_starts`` starts on the whole grid and its design refined
+    (:meth:`~designer.synthesis.dob.joint.evaluator.StructureEvaluator.design`). Structures whose bound falls
     to the best ``J`` meanwhile are pruned.
     """
     todo = sorted((n for n, r in enumerate(records) if r.status == "open"), key=lambda n: (-records[n].bound, n))
@@ -317,15 +318,16 @@ def _close(problem: StructureProblem, records: list[StructureRecord], best: Join
             known = warm.get(tuple(st.modes), (0.0, None))[1]
         p0 = known.copy() if known is not None else ev.params(x=np.minimum(ev.x_start, sp.x_max))[0]
         p = coordinate_search(screen, st, p0, sp.x_max, 1)[0] if st.modes else p0
-        d = ev.design(st, p, f"{problem.label}: {st.describe(problem.cands)}",
-                      "coordinate search on the screening points, value on the whole grid")
-        if tuple(st.modes) not in warm or d.objective > warm[tuple(st.modes)][0]:
-            warm[tuple(st.modes)] = (d.objective, p.copy())
-        if d.q_cutoff_hz >= floor_hz and (best is None or d.objective > best.objective):
+        _, fc, j, _, _ = ev.evaluate(st, p[None])
+        if tuple(st.modes) not in warm or j[0] > warm[tuple(st.modes)][0]:
+            warm[tuple(st.modes)] = (float(j[0]), p.copy())
+        if fc[0] >= floor_hz and (best is None or j[0] > best.objective):
+            d = ev.design(st, p, f"{problem.label}: {st.describe(problem.cands)}",
+                          "coordinate search on the screening points, value on the whole grid")
             d2 = problem.optimise(st, ipopt=False, n_starts=polish_starts, sweeps=2)
-            d = d2 if d2.objective > d.objective else d
-            best = d
-        out[n] = replace(r, status="optimised", objective=d.objective, q_cutoff_hz=d.q_cutoff_hz)
+            best = d2 if d2.objective > d.objective else d
+            j, fc = [best.objective], [best.q_cutoff_hz]
+        out[n] = replace(r, status="optimised", objective=float(j[0]), q_cutoff_hz=float(fc[0]), closing=True)
     return out, best
 
 

@@ -114,6 +114,9 @@ class DobJointSpec:
                                                    "certificate grid starts at grid_f_min_hz)", unit="Hz", gt=0)
     deploy_polish: int = param(3, doc="deployed DOB: best structures re-optimised with more starts", min=0,
                                max=1000)
+    deploy_close: bool = param(False, doc="deployed DOB: after the budget, optimise every structure still open "
+                                          "(coordinate search on the screening points, value on the whole grid): "
+                                          "every structure is then optimised or pruned by its bound")
     study: bool = param(True, doc="run the single-spiral consequence study of the designs")
     study_cutoff_fractions: tuple[float, ...] = param((0.5, 0.75), doc="the joint designs are also studied with "
                                                                      "their Q cutoff scaled by these factors "
@@ -323,6 +326,8 @@ class StructureRecord:
         ``J`` reached (NaN if pruned).
     q_cutoff_hz : float
         Cutoff reached [Hz] (NaN if pruned).
+    closing : bool
+        Optimised by the closing pass of the deployed search (beyond its budget of optimisations).
     """
 
     structure: Structure
@@ -331,6 +336,7 @@ class StructureRecord:
     status: str
     objective: float = float("nan")
     q_cutoff_hz: float = float("nan")
+    closing: bool = False
 
 
 class StructureCounts:
