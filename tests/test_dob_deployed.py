@@ -27,6 +27,7 @@ from designer.plants.spec import PlantSpec, build_plant
 from designer.synthesis.dob.controller import nominal_double_integrator
 from designer.synthesis.dob.joint.certify import certify_design
 from designer.synthesis.dob.joint.evaluate import design_grid, log_design_grid
+from designer.synthesis.dob.joint.qfamily import q_family
 from designer.synthesis.dob.joint.robust import robust_optimum
 from designer.synthesis.dob.joint.search import StructureProblem, fixed_design
 from designer.synthesis.dob.joint.spec import DobJointSpec, Structure, candidate_modes
@@ -195,6 +196,20 @@ def test_closing_pass_leaves_no_structure_open(small):
     assert closed and all(r.status == "optimised" and np.isfinite(r.objective) for r in closed)
     # a closing value is a design of its structure: never above the structure's valid bound
     assert all(r.objective <= r.bound + 1e-9 for r in closed)
+
+
+def test_bound_binding_point_is_where_the_box_bound_binds(small):
+    """The binding point of a box bound: its cutoff is the small-gain bound and |Q| |Delta|_lb = 1 - margin there."""
+    plant, spec, cands, grid = small
+    pr = StructureProblem(grid, cands, spec, True, True, 40, None, "small", 1, s_dob_max_db=7.0)
+    st = Structure((0, 1), 3, "binomial3")
+    plant_i, f_hz, fc_ub, d_lb = pr.bounds.binding_point(st)
+    fub = float(pr.bounds.structure_bound(st.modes, ["binomial3"], [st.delay])[1][0, 0])
+    assert fc_ub == pytest.approx(fub, rel=tol(1e-14)) and plant_i == 0 and f_hz in set(pr.bounds.grid.f_hz)
+    k = int(np.flatnonzero(pr.bounds.grid.f_hz == f_hz)[0])
+    # binomial3: |Q|^2 = (1 + 9 u) / (1 + u)^3 at u = (W tau)^2, W the warped frequency of the point
+    u = (pr.bounds.grid.w_rad_s[k] / (2 * np.pi * fc_ub / q_family("binomial3").kappa)) ** 2
+    assert np.sqrt((1 + 9 * u) / (1 + u) ** 3) * d_lb == pytest.approx(1 - spec.margin, rel=tol(1e-14))
 
 
 def test_sdob_cutoff_is_feasible_and_tight(small):

@@ -68,6 +68,17 @@ def _open_text(j: JointDeployment) -> str:
             f"the best found, proven optimal only against the {opt.n_pruned} pruned structures.")
 
 
+def _bound_text(d: DobDesign) -> str:
+    """Where the highest bound binds (computed): the box's best case for its small-gain bound."""
+    bb = _bound_binding(d)
+    if bb is None or d.joint.optimum.bound_objective <= d.joint.design.objective + 1e-9:
+        return ""
+    return (f" The highest bound ({bb['structure']}: f_c <= {bb['cutoff_bound_hz']:.0f} Hz) is set at "
+            f"{bb['f_hz']:.0f} Hz on case {bb['case']}, where |Delta_bar| >= {bb['delta_lower_bound']:.3f} for "
+            f"every notch setting of the box; everywhere else the box lets each grid point take its own notch "
+            f"parameters (a relaxation that no single design need attain).")
+
+
 def _budget_text(opt) -> str:
     """How the structures beyond the budget of optimisations were treated."""
     closing = sum(1 for r in opt.records if r.status == "optimised" and r.closing)
@@ -118,7 +129,7 @@ def deployed_text(d: DobDesign, dspec: DobSpec, lspec: LoopSpec) -> Text:
         f"Branch and bound over {n_rec} structures: {opt.n_optimised} optimised, {opt.n_pruned} proved unable to "
         f"beat it by their bound (valid over each structure's whole box, on every grid point), {opt.n_open} left "
         f"open{_budget_text(opt)}{gap}. Search {j.times_s.get('search_s', np.nan):.1f} s."
-        f"{_open_text(j)}{reach} {_binding_text(j)}"
+        f"{_open_text(j)}{_bound_text(d)}{reach} {_binding_text(j)}"
         f"\n\nIts PD, designed with the [loop] limits on every case: crossover {j.pd.crossover_hz:.1f} Hz; "
         f"closed loop stable for {lc.n_stable}/{lc.n_total} cases (poles of closed_loop(plant, controller)); worst "
         f"case phase margin {min(c.margins.phase_margin_all_deg for c in lc.cases):.1f} deg, gain margin "
@@ -211,6 +222,18 @@ def deployed_certificates(d: DobDesign, dspec: DobSpec, lspec: LoopSpec, diagnos
          if j.reach is not None else [])
 
 
+def _bound_binding(d: DobDesign) -> dict | None:
+    """Where the highest bound of the structures not pruned binds (structure, case, frequency), JSON-safe."""
+    j = d.joint
+    bb = j.optimum.bound_binding
+    if bb is None:
+        return None
+    st, plant, f_hz, fc_ub, d_lb = bb
+    ids = [c for c, _ in d.cases]
+    return {"structure": st.describe(j.candidates), "case": ids[plant] if plant < len(ids) else str(plant),
+            "f_hz": f_hz, "cutoff_bound_hz": fc_ub, "delta_lower_bound": d_lb}
+
+
 def deployed_summary(d: DobDesign) -> dict:
     """The ``dob.deployed`` summary keys of the joint deployment (JSON-safe).
 
@@ -228,6 +251,7 @@ def deployed_summary(d: DobDesign) -> dict:
                 "optimised": opt.n_optimised, "pruned": opt.n_pruned, "open": opt.n_open,
                 "closing": sum(1 for r in opt.records if r.status == "optimised" and r.closing),
                 "bound_objective": opt.bound_objective, "covered": opt.covered,
+                "bound_binding": _bound_binding(d),
                 "open_structures": [{"structure": r.structure.describe(j.candidates), "bound": r.bound,
                                      "cutoff_bound_hz": r.cutoff_bound_hz}
                                     for r in sorted((r for r in opt.records if r.status == "open"),

@@ -226,6 +226,26 @@ class StructureBounds:
              - spec.phase_cost_per_deg * self.lag_lower_bound(st.modes))
         return float(j), float(fc)
 
+    def binding_point(self, st: Structure) -> tuple[int, float, float, float]:
+        """Where the small-gain bound of ``st`` over its whole box binds: ``(plant, f_hz, f_c,ub, |Delta|_lb)``.
+
+        The point of the bound's grid with the largest ``|Q| |Delta|_lb`` at the bound's cutoff
+        (``|Delta|_lb``: the distance from 1 of the point's sector, the lower bound of ``|Delta_bar|``
+        over the box).
+
+        Parameters
+        ----------
+        st : Structure
+            The structure.
+        """
+        ev, g = self.ev, self.grid
+        fam = q_family(st.family)
+        lo, hi, plo, phi = self._sectors(st.modes, ev.spec.x_max, 1, np.zeros((1, len(st.modes)), int))
+        d = sector_distance(lo, hi, plo + st.delay * g.theta, phi + st.delay * g.theta)[0]
+        ft = float(max_tau_cutoff(g.w_rad_s, d, fam, ev.bound, ev.f_max / fam.kappa)[0])
+        k = int(np.argmax(np.sqrt(fam.mag2((g.w_rad_s / (2 * np.pi * ft)) ** 2)) * d))
+        return int(g.plant[k]), float(g.f_hz[k]), fam.kappa * ft, float(d[k])
+
     def refined(self, st: Structure, splits: int) -> tuple[float, float]:
         """``(J_ub, f_c,ub)`` of one structure with ``splits`` intervals per notch (every family at once, cached)."""
         key = (st.modes, st.delay, splits)

@@ -78,6 +78,10 @@ class RobustOptimum(StructureCounts):
         ``|Q Delta| <= 1 - margin``.
     time_s : float
         Wall time [s].
+    bound_binding : tuple or None
+        Where the small-gain bound of the structure with the highest bound not pruned binds:
+        ``(structure, plant index, f_hz, f_c,ub [Hz], |Delta|_lb)``
+        (:meth:`~designer.synthesis.dob.joint.bounds.StructureBounds.binding_point`).
     """
 
     best: JointDesign | None
@@ -88,6 +92,7 @@ class RobustOptimum(StructureCounts):
     s_dob_max_db: float | None
     margin: float
     time_s: float
+    bound_binding: tuple[Structure, int, float, float, float] | None = None
 
     @property
     def covered(self) -> bool:
@@ -264,7 +269,12 @@ def robust_optimum(problem: StructureProblem, max_optimised: int = 60, floor_hz:
     inc = best.objective if best is not None else -np.inf
     records = [replace(r, status="pruned") if r.status == "open" and r.bound <= inc + 1e-9 else r for r in records]
     top = max([r.bound for r in records if r.status != "pruned"] + [inc])
-    return RobustOptimum(best=best, records=tuple(records), bound_objective=float(top),
+    rest = [r for r in records if r.status != "pruned" and r.structure.modes]
+    where = None
+    if rest:
+        st = max(rest, key=lambda r: r.bound).structure
+        where = (st, *problem.bounds.binding_point(st))
+    return RobustOptimum(best=best, records=tuple(records), bound_objective=float(top), bound_binding=where,
                          n_plants=problem.grid.n_plants, grid_points=problem.full_grid.size,
                          s_dob_max_db=None if problem.ev.sdob is None else problem.ev.sdob.max_db,
                          margin=problem.spec.margin, time_s=time.perf_counter() - t0)
