@@ -21,8 +21,13 @@ or of a nested set, coordinate search on the exact cutoff,
 :meth:`~designer.synthesis.dob.joint.search.StructureProblem.optimise`),
 within a budget of optimisations; a structure left when the budget is spent
 is recorded as ``"open"`` with its bound. The best structures are then
-re-optimised with more starts. So the result states exactly what is known:
-the best design, and an upper bound of ``J`` over everything not pruned.
+re-optimised with more starts. With ``close`` a closing pass (:func:`_close`)
+optimises every structure still open (in decreasing bound, warm-started,
+pruning whatever the rising best design's value overtakes), so that every
+structure ends optimised or pruned. So the result states exactly what is
+known: the best design, and an upper bound of ``J`` over everything not
+pruned (each structure's optimum is local: the bound of an optimised
+structure stays on record).
 
 :func:`cutoff_reachable` answers a second question with the same bounds: can
 any design of any structure reach a given cutoff under both limits? Each
