@@ -48,7 +48,7 @@ from urllib.parse import urlsplit  # noqa: E402
 from designer import __version__  # noqa: E402
 from designer.campaign.execute import execution  # noqa: E402
 from designer.errors import EXIT_CODES, CertificateError, DesignerError, SpecError  # noqa: E402
-from designer.pipeline.budget import DEFAULT_MAX_HOURS, check_budget  # noqa: E402
+from designer.pipeline.budget import DEFAULT_MAX_HOURS, check_budget, estimate_run  # noqa: E402
 from designer.pipeline.outdir import OutputTarget, WriteStatus, plan_output  # noqa: E402
 from designer.pipeline.progress import Progress  # noqa: E402
 from designer.pipeline.registry import STAGES, TABLES, load_problem, resolve_order, section_class  # noqa: E402
@@ -224,7 +224,7 @@ def _run(args: argparse.Namespace, session: _Session) -> int:
               f"estimated {est.describe()})")
         return 0
     problem, target, store_dir = _prepare(args, problem, session)
-    progress = Progress(quiet=args.quiet)
+    progress = Progress(quiet=args.quiet, plan=_stage_plan_s(problem))
     t0 = time.perf_counter()
     # campaign results stream beside the outputs (these are written atomically only at the end)
     with execution(scheduler=args.scheduler, store_dir=store_dir, debug=args.debug, quiet_interrupt=True):
@@ -243,6 +243,13 @@ def _run(args: argparse.Namespace, session: _Session) -> int:
         print("  " + _verdict_line(verdict) + f"; report: {out}/report.html")
     header = any("coefficients.h" in result.outputs[n].files for n in result.order)
     return _report_failed(verdict, out, header, args.allow_uncertified)
+
+
+def _stage_plan_s(problem: Problem) -> list[float]:
+    """Expected seconds of each stage in run order (the pre-run estimate), for the progress display's ETA."""
+    order = resolve_order(problem.stages)
+    est = {c.stage: c.time_s for c in estimate_run(problem, order).stages}
+    return [est.get(name, 1.0) for name in order]
 
 
 def _verdict_line(verdict: Verdict) -> str:

@@ -75,7 +75,11 @@ def run(ctx: RunContext) -> StageOutput:
     prob = ctx.problem
     plant = ctx.data("plant")
     sspec, dspec, lspec = prob.section("shaping"), prob.section("dob"), prob.section("loop")
-    d = deploy_dob(plant, design_dob(plant, sspec, dspec, lspec), prob.section("dob_joint"), sspec, dspec, lspec)
+    ctx.progress.step("replica: plant shaping, Q cutoffs, PD loop, standard baseline")
+    replica = design_dob(plant, sspec, dspec, lspec)
+    ctx.progress.step("deployed DOB" + (" (joint robust search)" if dspec.deploy == "joint" else ""))
+    d = deploy_dob(plant, replica, prob.section("dob_joint"), sspec, dspec, lspec)
+    ctx.progress.step("diagnoses, figures and certificates")
     diag = diagnose_dob(d)
     return StageOutput(summary=report.summary_dict(d, plant, sspec, diag), coefficients=_coefficients(d, plant),
                        section=report.section(d, plant, sspec, dspec, lspec, TITLE, diag),
