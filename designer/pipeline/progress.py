@@ -63,15 +63,20 @@ class _Eta:
         self.expected = [max(float(e), 1e-3) for e in expected_s]
         self.actual: list[float] = []
 
-    def remaining_s(self, index: int, elapsed_s: float, fraction: float | None) -> float | None:
-        """Seconds left in the run, inside stage ``index`` after ``elapsed_s`` (None without a plan)."""
+    def remaining_s(self, index: int, elapsed_s: float, fraction: float | None,
+                    task_elapsed_s: float = 0.0) -> float | None:
+        """Seconds left in the run, inside stage ``index`` after ``elapsed_s`` (None without a plan).
+
+        A counted task's own rate (``fraction`` done in ``task_elapsed_s``) replaces the stage's expected time
+        once a tenth of it is done; before that its first units say little.
+        """
         if not self.expected or index >= len(self.expected):
             return None
         done_est = sum(self.expected[:len(self.actual)])
         scale = sum(self.actual) / done_est if self.actual and done_est > 0 else 1.0
         later = sum(self.expected[index + 1:]) * scale
-        if fraction is not None and fraction > 0:
-            current = elapsed_s * (1.0 - fraction) / fraction
+        if fraction is not None and fraction >= 0.1:
+            current = task_elapsed_s * (1.0 - fraction) / fraction
         else:
             current = max(self.expected[index] * scale - elapsed_s, 0.0)
         return current + later
@@ -143,7 +148,8 @@ class Progress:
         elapsed = self._clock() - self._t_stage
         task = self._task
         frac = task.done / task.total if task is not None else None
-        left = self._eta.remaining_s(self._index, elapsed, frac)
+        t_task = self._clock() - task.t0 if task is not None else 0.0
+        left = self._eta.remaining_s(self._index, elapsed, frac, t_task)
         return elapsed, ("" if left is None else f"run eta {format_duration(left)}")
 
     def _tick(self, force: bool = False) -> None:
@@ -308,6 +314,7 @@ class _Task:
         self.total = max(total, 1)
         self.done = 0
         self.label = label
+        self.t0 = progress._clock()
         self.bar: Any = None
 
     def advance(self, n: int = 1) -> None:

@@ -34,14 +34,17 @@ class Figure:
     name : str
         File stem (``figures/<name>.png``).
     png : bytes
-        PNG image.
+        PNG image (``figures/<name>.png``, the Markdown report; the HTML report when there is no SVG).
     caption : str
         Caption shown under the figure (cite the report's figure number).
+    svg : bytes, optional
+        The same figure as SVG (vector), embedded in the HTML report.
     """
 
     name: str
     png: bytes
     caption: str
+    svg: bytes | None = None
 
 
 @dataclass(frozen=True)

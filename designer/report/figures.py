@@ -1,13 +1,22 @@
-"""Figure helpers: matplotlib (Agg) to deterministic PNG bytes.
+"""Figure helpers: matplotlib (Agg) to deterministic SVG and PNG bytes.
 
 Stages build their figures with :func:`figure` and turn them into
-:class:`~designer.report.blocks.Figure` blocks with :func:`to_block`.
+:class:`~designer.report.blocks.Figure` blocks with :func:`to_block`: an SVG
+(vector, embedded in ``report.html``) and a PNG at ``report.dpi`` (the
+``figures/`` files and ``report.md``). A figure whose SVG would be larger
+than :data:`SVG_MAX_BYTES` (dense noisy traces) is embedded as its PNG, so the
+report stays one file of a reasonable size; :func:`decimate` thins dense
+curves to what the eye can resolve before they are drawn, and
+:func:`line_style` gives more distinct curves than the colour cycle has
+colours.
 """
 
 from __future__ import annotations
 
+import contextvars
 import io
-from typing import TYPE_CHECKING, Any
+from contextlib import contextmanager
+from typing import TYPE_CHECKING, Any, Iterator
 
 import numpy as np
 
@@ -17,9 +26,80 @@ if TYPE_CHECKING:  # matplotlib is imported when a figure is drawn, not with the
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure as MplFigure
 
-__all__ = ["figure", "to_png", "to_block", "bode_axes"]
+__all__ = ["figure", "to_png", "to_svg", "to_block", "bode_axes", "decimate", "line_style", "SVG_MAX_BYTES",
+           "figure_dpi"]
 
 _DPI = 110
+_DPI_VAR: contextvars.ContextVar[int] = contextvars.ContextVar("designer_report_dpi", default=_DPI)
+
+
+@contextmanager
+def figure_dpi(dpi: int) -> Iterator[None]:
+    """Render the PNGs of the figures built inside the block at ``dpi`` (the ``report.dpi`` key).
+
+    Parameters
+    ----------
+    dpi : int
+        Resolution of the PNGs.
+    """
+    token = _DPI_VAR.set(int(dpi))
+    try:
+        yield
+    finally:
+        _DPI_VAR.reset(token)
+#: Largest SVG embedded in the HTML report; a larger figure is embedded as its PNG [bytes].
+SVG_MAX_BYTES = 700_000
+_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray",
+            "tab:olive", "tab:cyan")
+_DASHES = ("-", "--", ":", "-.")
+
+
+def line_style(i: int) -> dict[str, Any]:
+    """Colour and dash of the ``i``-th curve: the 10 colours, then the same colours dashed, dotted, dash-dotted.
+
+    Parameters
+    ----------
+    i : int
+        Curve index.
+    """
+    return {"color": _COLOURS[i % len(_COLOURS)], "ls": _DASHES[(i // len(_COLOURS)) % len(_DASHES)]}
+
+
+def decimate(x: np.ndarray, *ys: np.ndarray, n_bins: int = 600, log: bool = False) -> tuple[np.ndarray, ...]:
+    """Thin a dense curve for drawing: in each of ``n_bins`` bins of ``x`` the first sample and the samples
+    of each ``y``'s minimum and maximum are kept, so peaks and notches stay where they are.
+
+    Parameters
+    ----------
+    x : ndarray
+        Increasing abscissa.
+    *ys : ndarray
+        Ordinates on ``x`` (real; complex curves are binned on their modulus).
+    n_bins : int
+        Bins (a curve keeps at most about ``3 n_bins`` points).
+    log : bool
+        Bins equal on a logarithmic ``x`` (frequency axes).
+
+    Returns
+    -------
+    tuple of ndarray
+        ``x`` and each ``y`` at the kept samples.
+    """
+    x = np.asarray(x)
+    if x.size <= 3 * n_bins:
+        return (x, *(np.asarray(y) for y in ys))
+    xs = np.log(np.maximum(x, np.finfo(float).tiny)) if log else x.astype(float)
+    edges = np.linspace(xs[0], xs[-1], n_bins + 1)
+    b = np.clip(np.searchsorted(edges, xs, side="right") - 1, 0, n_bins - 1)
+    starts = np.flatnonzero(np.r_[True, b[1:] != b[:-1]])
+    keep = [starts]
+    for y in ys:
+        v = np.abs(y) if np.iscomplexobj(y) else np.asarray(y, float)
+        v = np.where(np.isfinite(v), v, 0.0)
+        keep.append(starts + np.array([np.argmax(s) for s in np.split(v, starts[1:])], dtype=int))
+        keep.append(starts + np.array([np.argmin(s) for s in np.split(v, starts[1:])], dtype=int))
+    idx = np.unique(np.concatenate(keep + [np.array([x.size - 1])]))
+    return (x[idx], *(np.asarray(y)[idx] for y in ys))
 
 
 def figure(nrows: int = 1, ncols: int = 1, width_in: float = 7.5, height_in: float = 3.6,
@@ -70,8 +150,24 @@ def to_png(fig: MplFigure, dpi: int = _DPI) -> bytes:
     return buf.getvalue()
 
 
-def to_block(fig: MplFigure, name: str, caption: str, dpi: int = _DPI) -> Figure:
-    """A report :class:`~designer.report.blocks.Figure` from a matplotlib figure.
+def to_svg(fig: MplFigure) -> bytes:
+    """The figure as SVG with text kept as text and reproducible ids (the figure stays open).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    """
+    import matplotlib
+
+    buf = io.BytesIO()
+    with matplotlib.rc_context({"svg.hashsalt": "designer", "svg.fonttype": "none"}):
+        fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": None})
+    return buf.getvalue()
+
+
+def to_block(fig: MplFigure, name: str, caption: str, dpi: int | None = None, vector: bool = True) -> Figure:
+    """A report :class:`~designer.report.blocks.Figure` from a matplotlib figure (SVG and PNG, module doc).
 
     Parameters
     ----------
@@ -81,10 +177,18 @@ def to_block(fig: MplFigure, name: str, caption: str, dpi: int = _DPI) -> Figure
         File stem.
     caption : str
         Caption (cite the report's figure).
-    dpi : int
-        Resolution.
+    dpi : int, optional
+        Resolution of the PNG (default: the one set by :func:`figure_dpi`, else 110).
+    vector : bool
+        Also render the SVG for the HTML report (dropped when larger than :data:`SVG_MAX_BYTES`).
     """
-    return Figure(name=name, png=to_png(fig, dpi), caption=caption)
+    svg = None
+    if vector:
+        fig.tight_layout()
+        svg = to_svg(fig)
+        if len(svg) > SVG_MAX_BYTES:
+            svg = None
+    return Figure(name=name, png=to_png(fig, _DPI_VAR.get() if dpi is None else dpi), caption=caption, svg=svg)
 
 
 def bode_axes(height_in: float = 4.8) -> tuple[MplFigure, Axes, Axes]:

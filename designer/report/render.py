@@ -1,9 +1,13 @@
 """Render a run into ``report.html`` (self-contained) and ``report.md``.
 
 Reports only read results; they never solve again. Both open with the
-verdict on the deployed design (every failed deployed certificate by name),
-list every certificate with its role (:data:`~designer.report.blocks.ROLES`)
-and the failed replica and study checks in a table of findings of their own.
+verdict on the deployed design (every failed deployed certificate by name)
+and the section "Design at a glance" (:mod:`designer.report.glance`: the
+deployed design in one table, its certificates failures first, the failed
+replica and study checks, the key numbers beside the published ones); the
+stages' sections follow, then every certificate with its role
+(:data:`~designer.report.blocks.ROLES`), the time per stage and, as an
+appendix, the problem file as given.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import jinja2
 from designer import __version__
 from designer.problem.spec import Problem
 from designer.report.blocks import ROLE_TEXT, Certificate, Figure, ReportSection, Table, Text
+from designer.report.glance import Glance, glance
 
 __all__ = ["render_html", "render_markdown", "verdict_text", "RenderedRun", "RenderedStage"]
 
@@ -38,6 +43,7 @@ class RenderedRun(Protocol):
     order: Sequence[str]
     outputs: Mapping[str, RenderedStage]
     timings_s: Mapping[str, float]
+    summary: Mapping[str, Any]
 
 
 def _fmt(v: Any) -> str:
@@ -105,6 +111,10 @@ def _published(result: RenderedRun) -> list[tuple]:
     return [row for n in result.order for row in result.outputs[n].published]
 
 
+def _glance(result: RenderedRun) -> Glance:
+    return glance(getattr(result, "summary", None) or {}, _certs(result), _published(result))
+
+
 def _problem_text(result: RenderedRun) -> str:
     f = result.problem.file
     if f and Path(f).is_file():
@@ -148,9 +158,8 @@ def render_html(result: RenderedRun) -> str:
         certificates=certs,
         verdict=verdict_text(certs, _writes_header(result)),
         verdict_ok=not _failed_deployed(certs),
-        findings=_findings(certs),
+        glance=_glance(result),
         roles=ROLE_TEXT,
-        published=_published(result),
         timings=[(result.outputs[n].section.title if result.outputs[n].section else n, result.timings_s[n])
                  for n in result.order],
         total_time_s=sum(result.timings_s.values()),
@@ -161,6 +170,28 @@ def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]
     lines = ["| " + " | ".join(str(h).replace("|", "\\|") for h in header) + " |", "|" + "---|" * len(header)]
     for r in rows:
         lines.append("| " + " | ".join(_fmt(v).replace("|", "\\|") for v in r) + " |")
+    return lines
+
+
+def _md_glance(g: Glance) -> list[str]:
+    lines = ["## Design at a glance", ""]
+    if g.design:
+        lines += _md_table(("deployed design", "value"), g.design) + [""]
+    if g.certificates or g.others:
+        lines += [f"### Certificates ({len(g.certificates) - g.n_failed} of {len(g.certificates)} of the deployed "
+                  f"design pass; failures first)", ""]
+        lines += ["Roles: " + "; ".join(f"*{r}*: {t}" for r, t in ROLE_TEXT.items()) + ".", ""]
+        lines += _md_table(("check", "role", "result", "value", "limit", "note"),
+                           [(c.name, c.role, "PASS" if c.passed else "FAIL", c.value, c.limit, c.note)
+                            for c in (*g.certificates, *g.others)]) + [""]
+    if g.findings:
+        lines += ["### Findings: failed replica and study checks", "",
+                  "They do not judge the deployed design.", ""]
+        lines += _md_table(("check", "role", "value", "limit", "reason"),
+                           [(c.name, c.role, c.value, c.limit, c.note) for c in g.findings]) + [""]
+    if g.published:
+        lines += ["### Key numbers beside the report's published numbers", ""]
+        lines += _md_table(("quantity", "report", "this run", "status", "explanation"), g.published) + [""]
     return lines
 
 
@@ -181,6 +212,7 @@ def render_markdown(result: RenderedRun) -> str:
     verdict = verdict_text(certs, _writes_header(result))
     if verdict:
         lines += [f"**{verdict}**", ""]
+    lines += _md_glance(_glance(result))
     for _, sec in _sections(result):
         lines += [f"## {sec.title}", ""]
         for blk in sec.blocks:
@@ -192,21 +224,7 @@ def render_markdown(result: RenderedRun) -> str:
                 lines += _md_table(blk.header, blk.rows) + [""]
             elif isinstance(blk, Figure):
                 lines += [f"![{blk.caption}](figures/{blk.name}.png)", "", f"*{blk.caption}*", ""]
-    if certs:
-        lines += ["## Certificates", ""]
-        lines += ["Roles: " + "; ".join(f"*{r}*: {t}" for r, t in ROLE_TEXT.items()) + ".", ""]
-        lines += _md_table(("check", "role", "result", "value", "limit", "note"),
-                           [(c.name, c.role, "PASS" if c.passed else "FAIL", c.value, c.limit, c.note)
-                            for c in certs]) + [""]
-    findings = _findings(certs)
-    if findings:
-        lines += ["## Findings: failed replica and study checks", ""]
-        lines += _md_table(("check", "role", "value", "limit", "reason"),
-                           [(c.name, c.role, c.value, c.limit, c.note) for c in findings]) + [""]
-    pub = _published(result)
-    if pub:
-        lines += ["## The report's published numbers beside this run", ""]
-        lines += _md_table(("quantity", "report", "this run", "explanation"), pub) + [""]
     lines += ["## Time per stage", ""]
     lines += _md_table(("stage", "time [s]"), [(n, f"{t:.2f}") for n, t in result.timings_s.items()]) + [""]
+    lines += ["## Appendix: the problem as given", "", "```toml", _problem_text(result).rstrip(), "```", ""]
     return "\n".join(lines)

@@ -81,7 +81,7 @@ def run(ctx: RunContext) -> StageOutput:
     d = deploy_dob(plant, replica, prob.section("dob_joint"), sspec, dspec, lspec)
     ctx.progress.step("diagnoses, figures and certificates")
     diag = diagnose_dob(d)
-    return StageOutput(summary=report.summary_dict(d, plant, sspec, diag), coefficients=_coefficients(d, plant),
+    return StageOutput(summary=report.summary_dict(d, plant, sspec, diag, lspec, dspec), coefficients=_coefficients(d, plant),
                        section=report.section(d, plant, sspec, dspec, lspec, TITLE, diag),
                        certificates=report.certificates(d, dspec, lspec, diag), headline=report.headline(d),
                        published=report.published(d, plant), data=d)

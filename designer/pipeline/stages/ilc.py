@@ -104,8 +104,10 @@ def run(ctx: RunContext) -> StageOutput:
     ctrl = ctx.data("dob").shaped
     pss = plant.discrete.ss
     case_models = plant.case_models()
+    ctx.progress.step("loops of the plant cases")
     loops = ilc_loops(pss, ctrl.ss(), [(cid, d.ss) for cid, d in case_models],
                       feedforward_zpet=sp.zpet_shaped.zpet)
+    ctx.progress.step(f"ILC design ({spec.learning_model} learning model, Q_ILC, convergence certificate)")
     design = design_ilc(spec, loops, zpet_spec=prob.section("zpet"), alternatives=ALTERNATIVE_MODELS,
                         nominal_study=spec.deterministic_design == "nominal")
     setup = TrialSetup(sim=sp.sim_shaped, y_d_track=tr.pos_track, u1_track=sp.u1_shaped,
@@ -117,6 +119,7 @@ def run(ctx: RunContext) -> StageOutput:
                  if cid != loops.nominal_id and loops.cases.get(cid) is not None}
     study = ilc_study(setup, design, spec, progress=ctx.progress.task(study_trials(design, spec), "ILC trials"),
                       case_sims=case_sims)
+    ctx.progress.step("report section")
     rep = section.IlcReport(spec=spec, loops=loops, design=design, study=study, trajectory=tr)
     u_last = study.noisy.u_last_track
     coeffs = {"ilc": {"q_ilc": filter_record(design.q, "track", "track", "zero-phase FIR Q_ILC (eq. 4.12)"),

@@ -28,8 +28,11 @@ from designer.report.sections.dob_deployed import (
     deployed_text,
 )
 from designer.report.sections.dob_figures import fig_filter, fig_loop, fig_q, fig_shaping
+from designer.report.sections.dob_loop_figures import (CaseResponse, case_responses, fig_gang_of_four, fig_nyquist,
+                                                       plant_side_margins)
 from designer.report.sections.dob_summary import NA_POLES, summary_dict
 from designer.report.sections.dob_text import text_frd, text_model
+from designer.synthesis.dob.margins import loop_margins
 from designer.synthesis.dob.pd import LoopSpec
 from designer.synthesis.dob.q_cutoff import DobSpec
 from designer.synthesis.dob.result import DobDesign
@@ -141,7 +144,26 @@ def section(d: DobDesign, plant: PlantModel, sspec: ShapingSpec, dspec: DobSpec,
     blocks.append(fig_q(d, plant, ts, dspec, d.small_gain_data[sg_keys[0]], d.small_gain_data[sg_keys[1]]))
     blocks.append(fig_loop(d, plant, ts, lspec, dspec))
     blocks.append(_loop_table(d))
+    cases = case_responses(d, plant, lspec, dspec)
+    if cases:
+        blocks += [fig_nyquist(cases, lspec), fig_gang_of_four(cases, lspec, (plant.input_unit, plant.output_unit)),
+                   _plant_side_table(cases)]
     return ReportSection(title, tuple(blocks))
+
+
+def _plant_side_table(cases: list[CaseResponse]) -> Table:
+    """Per case: the deployed loop's margins at the PD output beside those at the plant input or output."""
+    rows = []
+    for c, m in zip(cases, plant_side_margins(cases)):
+        mp = loop_margins(c.f_hz, c.loop_pd)
+        rows.append((c.case_id, c.stable, mp.phase_margin_all_deg, mp.gain_margin_db, mp.sensitivity_peak_db,
+                     m.phase_margin_deg, m.gain_margin_db, m.sensitivity_peak_db, m.sensitivity_peak_f_hz))
+    return Table(("case", "stable", "PD output: PM [deg]", "GM [dB]", "|S| peak [dB]", "plant in/out: PM [deg]",
+                  "GM [dB]", "|S S_DOB| peak [dB]", "at [Hz]"), tuple(rows),
+                 "The deployed loop broken at the PD output (L = G_PD P) and at the plant input or output "
+                 "(L_p = G_s B G_p, 1/(1 + L_p) = S S_DOB; margins as distances from -1: phase from -180 deg at "
+                 "each crossover, gain from 0 dB at each -180 deg crossing), per plant case, on the loop check's "
+                 "grid")
 
 
 def headline(d: DobDesign) -> list[str]:

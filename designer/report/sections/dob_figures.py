@@ -6,6 +6,8 @@ the plant responses; nothing is solved again.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -15,12 +17,15 @@ from designer.plants.spec import PlantModel
 from designer.report.blocks import Figure
 from designer.report.figures import bode_axes, figure, to_block
 from designer.synthesis.dob.controller import q_filter
-from designer.synthesis.dob.margins import outer_plant
+from designer.synthesis.dob.margins import Margins, outer_plant
 from designer.synthesis.dob.notch import Notch, shaping_filter
 from designer.synthesis.dob.pd import LoopSpec
 from designer.synthesis.dob.q_cutoff import DobSpec
 from designer.synthesis.dob.result import DobDesign, SmallGainData
 from designer.synthesis.dob.shaping import frd_grid
+
+if TYPE_CHECKING:  # matplotlib is imported when a figure is drawn
+    from matplotlib.axes import Axes
 
 __all__ = ["fig_shaping", "fig_filter", "fig_q", "fig_loop"]
 
@@ -189,6 +194,21 @@ def fig_q(d: DobDesign, plant: PlantModel, ts: float, dob_spec: DobSpec, parts_s
                     f"{100 * np.expm1(np.log(f_hi / f_lo) / n_bins):.2g} % frequency bin).")
 
 
+def _mark_margins(ax_mag: Axes, ax_ph: Axes, m: Margins, col: str) -> None:
+    """The phase margin at the crossover and the gain margin at the -180 deg crossing, drawn as thick bars."""
+    if np.isfinite(m.crossover_hz) and np.isfinite(m.phase_margin_deg):
+        ax_mag.plot([m.crossover_hz], [0.0], "o", color=col, ms=4)
+        ax_ph.plot([m.crossover_hz] * 2, [-180.0, -180.0 + m.phase_margin_deg], color=col, lw=3.0,
+                   solid_capstyle="butt")
+        ax_ph.text(m.crossover_hz * 1.08, -180.0 + 0.5 * m.phase_margin_deg, f"PM {m.phase_margin_deg:.1f} deg",
+                   color=col, fontsize=7, va="center")
+    if np.isfinite(m.gain_margin_db) and np.isfinite(m.gain_margin_f_hz):
+        ax_mag.plot([m.gain_margin_f_hz] * 2, [0.0, -m.gain_margin_db], color=col, lw=3.0, solid_capstyle="butt")
+        ax_mag.text(m.gain_margin_f_hz * 1.08, -0.5 * m.gain_margin_db, f"GM {m.gain_margin_db:.1f} dB",
+                    color=col, fontsize=7, va="center")
+        ax_ph.plot([m.gain_margin_f_hz], [-180.0], "o", color=col, ms=4)
+
+
 def fig_loop(d: DobDesign, plant: PlantModel, ts: float, loop_spec: LoopSpec, dob_spec: DobSpec) -> Figure:
     """Loop gain, phase and sensitivity of both controllers on the nominal plant.
 
@@ -210,12 +230,15 @@ def fig_loop(d: DobDesign, plant: PlantModel, ts: float, loop_spec: LoopSpec, do
     for c, col in ((d.shaped, "tab:red"), (d.standard, "tab:blue")):
         gs = to_zpk(c.shaping) if c.shaping is not None else None
         L = c.pd.freqresp(f) * outer_plant(f, gp, c.q, c.nominal, gs, c.notch)
-        m = (d.loop_shaped if c is d.shaped else d.loop_standard).cases[0].margins
+        check = (d.joint.loop if d.joint is not None else d.loop_shaped) if c is d.shaped else d.loop_standard
+        m = check.cases[0].margins
         ax[0, 0].semilogx(f, 20 * np.log10(np.abs(L)), lw=1, color=col,
                           label=f"{c.label}: crossover {m.crossover_hz:.0f} Hz, PM {m.phase_margin_deg:.1f} deg, "
                                 f"GM {m.gain_margin_db:.1f} dB")
-        ax[1, 0].semilogx(f, _phase_deg(L), lw=1, color=col)
+        ph = _phase_deg(L)
+        ax[1, 0].semilogx(f, ph, lw=1, color=col)
         ax[2, 0].semilogx(f, -20 * np.log10(np.abs(1 + L)), lw=1, color=col)
+        _mark_margins(ax[0, 0], ax[1, 0], m, col)
     ax[0, 0].axhline(0, color="k", lw=0.6)
     ax[1, 0].axhline(-180, color="k", lw=0.6)
     ax[1, 0].set_ylim(-540, 0)
@@ -228,4 +251,5 @@ def fig_loop(d: DobDesign, plant: PlantModel, ts: float, loop_spec: LoopSpec, do
     return to_block(fig, "dob_loop", "Loop gain L = G_PD P of the full loop (plant, shaping filter or notches, DOB, "
                     "PD; Fig. 3.16) and sensitivity 1/(1 + L), " + ("nominal plant" if plant.has_model else
                                                                    "measured FRD points") +
-                    "; dashed: the |S| limit.")
+                    "; thick bars: the phase margin at the crossover and the gain margin at the -180 deg crossing "
+                    "(the margins of the loop tables, the nominal plant's); dashed: the |S| limit.")

@@ -15,10 +15,11 @@ import numpy as np
 from designer.analysis.instability import DobDiagnoses
 from designer.plants.spec import PlantModel
 from designer.report.sections.dob_deployed import deployed_summary
+from designer.report.sections.dob_loop_figures import case_responses, plant_side_margins
 from designer.synthesis.dob.margins import Margins
 from designer.synthesis.dob.nyquist import NyquistCount
-from designer.synthesis.dob.pd import LoopCheck, PdDesign
-from designer.synthesis.dob.q_cutoff import QCutoffResult
+from designer.synthesis.dob.pd import LoopCheck, LoopSpec, PdDesign
+from designer.synthesis.dob.q_cutoff import DobSpec, QCutoffResult
 from designer.synthesis.dob.result import DobDesign
 from designer.synthesis.dob.shaping import ShapingSpec
 
@@ -128,8 +129,19 @@ def _dob_dict(d: DobDesign, diag: DobDiagnoses) -> dict:
             "nominal_zeros_ok": d.zero_check.passed}
 
 
+def _plant_side(d: DobDesign, plant: PlantModel, lspec: LoopSpec, dspec: DobSpec) -> dict:
+    """Worst margins of the deployed loop broken at the plant input or output (the loop check's grids)."""
+    ms = plant_side_margins(case_responses(d, plant, lspec, dspec))
+    if not ms:
+        return {}
+    return {"plant_worst_phase_margin_deg": _num(min(m.phase_margin_deg for m in ms)),
+            "plant_worst_gain_margin_db": _num(min(m.gain_margin_db for m in ms)),
+            "plant_max_sensitivity_peak_db": _num(max(m.sensitivity_peak_db for m in ms))}
+
+
 def summary_dict(d: DobDesign, plant: PlantModel, sspec: ShapingSpec | None = None,
-                 diagnoses: DobDiagnoses | None = None) -> dict:
+                 diagnoses: DobDiagnoses | None = None, lspec: LoopSpec | None = None,
+                 dspec: DobSpec | None = None) -> dict:
     """The ``shaping.*``, ``dob.*`` and ``loop.*`` summary keys (module doc).
 
     Parameters
@@ -142,6 +154,9 @@ def summary_dict(d: DobDesign, plant: PlantModel, sspec: ShapingSpec | None = No
         The ``[shaping]`` table (FRD-only designs: the fit weights).
     diagnoses : DobDiagnoses, optional
         The computed diagnoses of the unstable cases (:func:`~designer.analysis.instability.diagnose_dob`).
+    lspec, dspec : LoopSpec, DobSpec, optional
+        The ``[loop]`` and ``[dob]`` tables: with both, the ``loop.plant_*`` keys (the deployed loop broken at
+        the plant input or output, :mod:`designer.report.sections.dob_loop_figures`).
     """
     diag = diagnoses if diagnoses is not None else DobDiagnoses()
     ls = d.loop_standard
@@ -157,6 +172,11 @@ def summary_dict(d: DobDesign, plant: PlantModel, sspec: ShapingSpec | None = No
     else:
         loop = {**replica_loop, "design": "deployed (replica)"}
     loop["standard"] = standard
+    deployed_cases = (d.joint.loop if d.joint is not None else d.loop_shaped).cases
+    loop["max_output_sensitivity_peak_db"] = _num(max(c.margins.output_sensitivity_peak_db
+                                                      for c in deployed_cases))
+    if lspec is not None and dspec is not None:
+        loop.update(_plant_side(d, plant, lspec, dspec))
     out = {"shaping": _shaping_dict(d), "dob": _dob_dict(d, diag), "loop": loop}
     if frd:
         sh = d.shaping

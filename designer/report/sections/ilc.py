@@ -13,7 +13,7 @@ import numpy as np
 import scipy.signal as sig
 
 from designer.report.blocks import Certificate, Table, Text
-from designer.report.figures import figure, to_block
+from designer.report.figures import decimate, figure, to_block
 from designer.simulation.ilc_study import IlcStudy
 from designer.simulation.trial_run import TrialRun
 from designer.synthesis.ilc.certificate import ConvergenceCertificate, phase_reversal
@@ -240,13 +240,28 @@ def _q_figure(r: IlcReport):
     ax[0, 0].set_xlabel("frequency [Hz]")
     ax[0, 0].set_ylabel("Q_ILC")
     ax[0, 0].legend(fontsize=7)
-    for cid, (fc, tu) in r.loops.stable_cases.items():
-        ax[0, 1].semilogx(fc, np.abs(1 - dep.q_response(fc) * dep.learning.freqresp(fc) * tu), lw=0.5)
-    ax[0, 1].axhline(1.0, color="k", lw=0.8)
+    tol = r.spec.growth_tolerance
+    curves = {cid: (fc, np.abs(1 - dep.q_response(fc) * dep.learning.freqresp(fc) * tu))
+              for cid, (fc, tu) in r.loops.stable_cases.items()}
+    worst = max(curves, key=lambda c: float(np.max(curves[c][1]))) if curves else None
+    for cid, (fc, rho) in curves.items():
+        if cid != worst:
+            ax[0, 1].loglog(*decimate(fc, rho, n_bins=300, log=True), lw=0.5, color="0.6")
+    if worst is not None:
+        fc, rho = curves[worst]
+        k = int(np.argmax(rho))
+        ax[0, 1].loglog(*decimate(fc, rho, n_bins=600, log=True), lw=1.2, color="tab:red",
+                        label=f"worst case {worst}: max {rho[k]:.6f} at {fc[k]:.0f} Hz")
+        ax[0, 1].plot([fc[k]], [rho[k]], "o", color="tab:red", ms=4)
+    ax[0, 1].plot([], [], lw=0.5, color="0.6", label=f"the other {max(len(curves) - 1, 0)} stable cases")
+    ax[0, 1].axhline(1.0, color="k", lw=0.8, label="1")
+    ax[0, 1].axhline(1.0 + tol, color="k", lw=0.8, ls="--", label=f"criterion 1 + {tol:g}")
     ax[0, 1].set_xlabel("frequency [Hz]")
-    ax[0, 1].set_ylabel("|1 - Q L T_u|, all cases")
-    return to_block(fig, "ilc_q_and_convergence", "Q_ILC response (report Fig. 4.8) and the convergence factor of "
-                                                  "eq. 4.9 for every plant case.")
+    ax[0, 1].set_ylabel("|1 - Q L T_u| (log)")
+    ax[0, 1].legend(fontsize=7, loc="lower left")
+    return to_block(fig, "ilc_q_and_convergence", "Q_ILC response (report Fig. 4.8) and the convergence factor "
+                    f"|1 - Q L T_u| of eq. 4.9 for every stable plant case on a log scale (grey), the worst case in "
+                    f"red; the certificate requires it to stay at or below 1 + {tol:g} (dashed) at every frequency.")
 
 
 def _deterministic_figure(r: IlcReport):
