@@ -15,9 +15,11 @@ another binary can be named in ``$CHROMIUM``).
 
 from __future__ import annotations
 
+import base64
 import fcntl
 import json
 import os
+import re
 import select
 import shutil
 import subprocess
@@ -210,6 +212,59 @@ def test_nss_report_figures_render(nss_report, tmp_path):
     page = inspect_page(nss_report, tmp_path / "profile")
     _assert_renders(page, n_figures)
     assert len(page["images"]) == n_figures
+
+
+_GLANCE_JS = """(() => {
+  const g = document.getElementById("at-a-glance");
+  const h2 = Array.from(document.querySelectorAll("h2")).map(h => h.textContent.trim());
+  const rows = g ? Array.from(g.querySelectorAll("table.glance th")).map(th => th.textContent.trim()) : [];
+  const top = g ? g.getBoundingClientRect().top + window.scrollY : -1;
+  const sec = document.querySelector("h2[id^=sec-]");
+  return {h2: h2, rows: rows, top: top, first_section_top: sec ? sec.getBoundingClientRect().top + window.scrollY : -1,
+          text: document.body.innerText};
+})()"""
+
+
+def evaluate(html: Path, profile_dir: Path, expression: str) -> dict:
+    """The value of ``expression`` in the loaded page (headless Chromium)."""
+    b = Browser(profile_dir)
+    try:
+        target = b.send("Target.createTarget", {"url": "about:blank"})["targetId"]
+        session = b.send("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
+        b.send("Page.enable", session=session)
+        b.send("Page.navigate", {"url": html.resolve().as_uri()}, session=session)
+        b.wait_event("Page.loadEventFired", session)
+        return b.send("Runtime.evaluate", {"expression": expression, "returnByValue": True},
+                      session=session)["result"]["value"]
+    finally:
+        b.close()
+
+
+@needs_chromium
+def test_nss_report_opens_with_the_design_at_a_glance(nss_report, tmp_path):
+    page = evaluate(nss_report, tmp_path / "profile", _GLANCE_JS)
+    assert page["h2"][0] == "Design at a glance" and page["h2"][-1] == "Appendix: the problem as given"
+    assert 0 < page["top"] < page["first_section_top"]
+    for row in ("DOB structure", "Q family and cutoff", "nominal-model delay", "PD crossover",
+                "loop at the PD output (worst over the cases)",
+                "loop at the plant input and output (worst over the cases)", "ILC learning model",
+                "Q_ILC bandwidth and taps", "ILC preview"):
+        assert row in page["rows"], row
+    assert not re.search(r"\bnan\b", page["text"], re.IGNORECASE)
+
+
+def test_nss_report_has_no_nan_and_vector_figures(nss_report):
+    html = nss_report.read_text()
+    svgs = [base64.b64decode(m).decode() for m in re.findall(r'src="data:image/svg\+xml;base64,([^"]+)"', html)]
+    assert len(svgs) == html.count("<figure>")  # every figure is vector
+    for text in (re.sub(r'src="data:[^"]+"', "", html), *svgs):
+        assert not re.search(r"\bnan\b", text, re.IGNORECASE)
+    assert len(html) < 4_000_000
+    for name in ("dob_nyquist", "dob_gang_of_four"):
+        assert (nss_report.parent / "figures" / f"{name}.png").is_file()
+    # the climbing disturbance estimate of the robust-ILC section is the pre-rolled plant's free response
+    m = re.search(r"largest residual ([0-9.e+-]+) track \(max \|nu\| ([0-9.e+-]+) track\)", html)
+    assert m is not None and float(m.group(1)) < 1e-3 * float(m.group(2))
 
 
 @needs_chromium

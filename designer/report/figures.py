@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextvars
 import io
+import re
 from contextlib import contextmanager
 from typing import TYPE_CHECKING, Any, Iterator
 
@@ -49,13 +50,16 @@ def figure_dpi(dpi: int) -> Iterator[None]:
         _DPI_VAR.reset(token)
 #: Largest SVG embedded in the HTML report; a larger figure is embedded as its PNG [bytes].
 SVG_MAX_BYTES = 700_000
+_PATH_DATA = re.compile(r'\bd="[^"]*"')
+_COORD = re.compile(r"(\d+\.\d\d)\d+")
 _COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray",
             "tab:olive", "tab:cyan")
 _DASHES = ("-", "--", ":", "-.")
 
 
 def line_style(i: int) -> dict[str, Any]:
-    """Colour and dash of the ``i``-th curve: the 10 colours, then the same colours dashed, dotted, dash-dotted.
+    """Colour and dash of the ``i``-th curve: the 10 colours solid, then the same colours dashed, dotted,
+    dash-dotted (for figures whose dashes do not already mean something else).
 
     Parameters
     ----------
@@ -163,7 +167,8 @@ def to_svg(fig: MplFigure) -> bytes:
     buf = io.BytesIO()
     with matplotlib.rc_context({"svg.hashsalt": "designer", "svg.fonttype": "none"}):
         fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": None})
-    return buf.getvalue()
+    # path coordinates to 0.01 pt (far below a screen pixel) instead of 1e-6 pt: a third of the size
+    return _PATH_DATA.sub(lambda m: _COORD.sub(r"\1", m.group(0)), buf.getvalue().decode()).encode()
 
 
 def to_block(fig: MplFigure, name: str, caption: str, dpi: int | None = None, vector: bool = True) -> Figure:

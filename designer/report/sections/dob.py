@@ -148,6 +148,9 @@ def section(d: DobDesign, plant: PlantModel, sspec: ShapingSpec, dspec: DobSpec,
     if cases:
         blocks += [fig_nyquist(cases, lspec), fig_gang_of_four(cases, lspec, (plant.input_unit, plant.output_unit)),
                    _plant_side_table(cases)]
+    replica = case_responses(d, plant, lspec, dspec, "replica")
+    if replica:
+        blocks.append(fig_nyquist(replica, lspec, "replica"))
     return ReportSection(title, tuple(blocks))
 
 

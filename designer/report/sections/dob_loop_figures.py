@@ -28,6 +28,7 @@ from designer.lti.frequency import SchurResponse, resonance_grid
 from designer.plants.spec import PlantModel
 from designer.report.blocks import Figure
 from designer.report.figures import decimate, figure, to_block
+from designer.synthesis.dob.controller import DobController
 from designer.synthesis.dob.margins import dob_loop
 from designer.synthesis.dob.pd import LoopCheck, LoopSpec
 from designer.synthesis.dob.q_cutoff import DobSpec
@@ -79,13 +80,14 @@ def _deployed_check(d: DobDesign) -> LoopCheck:
     return d.joint.loop if d.joint is not None else d.loop_shaped
 
 
-#: The last evaluation, kept for the next call with the same records (the summary keys and the figures of
+#: The last evaluations (deployed, replica), kept for the next call with the same records (the summary keys and the figures of
 #: one stage ask for the same responses).
 _LAST: list = []
 
 
-def case_responses(d: DobDesign, plant: PlantModel, lspec: LoopSpec, dspec: DobSpec) -> list[CaseResponse]:
-    """The deployed controller's loop on every plant case (empty for an FRD-only plant).
+def case_responses(d: DobDesign, plant: PlantModel, lspec: LoopSpec, dspec: DobSpec,
+                   which: str = "deployed") -> list[CaseResponse]:
+    """The deployed (or the replica's) loop on every plant case (empty for an FRD-only plant).
 
     Parameters
     ----------
@@ -97,22 +99,29 @@ def case_responses(d: DobDesign, plant: PlantModel, lspec: LoopSpec, dspec: DobS
         Grid of the loop check.
     dspec : DobSpec
         Resonance points of the grid.
+    which : {"deployed", "replica"}
+        The deployed controller (``d.shaped``, its loop check) or the report's replica beside it
+        (``d.replica`` and ``d.loop_shaped``; empty when the replica is the deployed design).
     """
-    if not plant.has_model:
+    if not plant.has_model or (which == "replica" and (d.joint is None or d.replica is None)):
         return []
-    key = (d, plant, lspec.grid_points, dspec.resonance_points)
-    if _LAST and all(a is b for a, b in zip(_LAST[0][:2], key[:2])) and _LAST[0][2:] == key[2:]:
-        return list(_LAST[1])
-    out = _evaluate(d, plant, lspec, dspec)
-    _LAST[:] = [key, tuple(out)]
+    key = (d, plant, lspec.grid_points, dspec.resonance_points, which)
+    for k, v in _LAST:
+        if all(a is b for a, b in zip(k[:2], key[:2])) and k[2:] == key[2:]:
+            return list(v)
+    if which == "replica":
+        out = _evaluate(d.replica, d.loop_shaped, plant, lspec, dspec)
+    else:
+        out = _evaluate(d.shaped, _deployed_check(d), plant, lspec, dspec)
+    _LAST[:] = [*(e for e in _LAST if e[0][0] is d), (key, tuple(out))][-2:]
     return out
 
 
-def _evaluate(d: DobDesign, plant: PlantModel, lspec: LoopSpec, dspec: DobSpec) -> list[CaseResponse]:
-    c = d.shaped
+def _evaluate(c: DobController, check: LoopCheck, plant: PlantModel, lspec: LoopSpec,
+              dspec: DobSpec) -> list[CaseResponse]:
     ts = plant.ts_s
     gs = to_zpk(c.shaping) if c.shaping is not None else None
-    verdict = {k.case_id: k.stable for k in _deployed_check(d).cases}
+    verdict = {k.case_id: k.stable for k in check.cases}
     out = []
     for cid, p in plant.case_models():
         poles = p.ss.poles()
@@ -183,8 +192,18 @@ def _unstable_style(i: int) -> dict:
             "ls": ("-", "--", ":", "-.")[(i // 4) % 4]}
 
 
-def fig_nyquist(cases: list[CaseResponse], lspec: LoopSpec) -> Figure:
-    """Nyquist plot of ``L = G_PD P`` per case around -1, the unstable cases marked.
+def _in_view(c: CaseResponse, centre: complex, half: float, n_bins: int) -> np.ndarray:
+    """The loop thinned for drawing, NaN outside a box around the view (so the line breaks there)."""
+    _, L = decimate(c.f_hz, c.loop_pd, n_bins=n_bins, log=True)
+    return np.where(np.abs(L - centre) < 3.0 * half, L, np.nan + 0j)
+
+
+#: The two views: around -1 (the margins) and around the origin (the resonance loops).
+_VIEWS = ((-1.0 + 0j, 3.0, "around -1"), (0j, 0.6, "around the origin: the resonance loops"))
+
+
+def fig_nyquist(cases: list[CaseResponse], lspec: LoopSpec, which: str = "deployed") -> Figure:
+    """Nyquist plot of ``L = G_PD P`` per case around -1 and around the origin, the unstable cases marked.
 
     Parameters
     ----------
@@ -192,42 +211,39 @@ def fig_nyquist(cases: list[CaseResponse], lspec: LoopSpec) -> Figure:
         From :func:`case_responses`.
     lspec : LoopSpec
         The ``[loop]`` limits (the |S| limit circle).
+    which : {"deployed", "replica"}
+        Whose loop (names the file and the caption).
     """
     fig, ax = figure(1, 2, width_in=9.0, height_in=4.4)
     s_max = 10 ** (lspec.sensitivity_peak_max_db / 20)
     th = np.linspace(0, 2 * np.pi, 361)
-    n_bad = 0
-    for a, half in zip(ax[0], (3.0, 1.2)):
+    for a, (centre, half, title) in zip(ax[0], _VIEWS):
+        first = a is ax[0, 0]
         for c in cases:
-            f, L = decimate(c.f_hz, c.loop_pd, n_bins=400, log=True)
-            L = L[np.abs(L) < 50 * half]  # the low-frequency branch leaves the view
             if c.stable:
+                L = _in_view(c, centre, half, 150)
                 a.plot(L.real, L.imag, color="0.55", lw=0.6, alpha=0.8)
                 a.plot(L.real, -L.imag, color="0.75", lw=0.4, alpha=0.6)
-        for c in cases:
-            if not c.stable:
-                st = _unstable_style(n_bad)
-                n_bad += 1
-                f, L = decimate(c.f_hz, c.loop_pd, n_bins=400, log=True)
-                L = L[np.abs(L) < 50 * half]
-                a.plot(L.real, L.imag, label=f"{c.case_id}: unstable" if half == 3.0 else None, **st)
+        for k, c in enumerate(c for c in cases if not c.stable):
+            L = _in_view(c, centre, half, 400)
+            a.plot(L.real, L.imag, label=f"{c.case_id}: unstable" if first else None, **_unstable_style(k))
         a.plot(-1 + np.cos(th) / s_max, np.sin(th) / s_max, "k--", lw=0.8,
-               label=f"|S| = {lspec.sensitivity_peak_max_db:g} dB limit" if half == 3.0 else None)
-        a.plot(np.cos(th), np.sin(th), color="tab:blue", lw=0.6, ls=":",
-               label="|L| = 1" if half == 3.0 else None)
+               label=f"|S| = {lspec.sensitivity_peak_max_db:g} dB limit" if first else None)
+        a.plot(np.cos(th), np.sin(th), color="tab:blue", lw=0.6, ls=":", label="|L| = 1" if first else None)
         a.plot([-1], [0], "k+", ms=10, mew=1.5)
-        a.set_xlim(-1 - half, -1 + half)
-        a.set_ylim(-half, half)
+        a.set_xlim(centre.real - half, centre.real + half)
+        a.set_ylim(centre.imag - half, centre.imag + half)
         a.set_aspect("equal")
         a.set_xlabel("Re L")
         a.set_ylabel("Im L")
+        a.set_title(title, fontsize=9)
     n_bad = sum(not c.stable for c in cases)
     ax[0, 0].plot([], [], color="0.55", lw=0.6, label=f"{len(cases) - n_bad} stable cases (grey; light: f < 0)")
     ax[0, 0].legend(fontsize=7, loc="upper left")
-    ax[0, 0].set_title("around -1", fontsize=9)
-    ax[0, 1].set_title("close to -1", fontsize=9)
     bad = [c.case_id for c in cases if not c.stable]
-    return to_block(fig, "dob_nyquist", "Nyquist plot of the deployed loop L = G_PD P (broken at the PD output, the "
+    name, who = ("dob_nyquist", "the deployed loop") if which == "deployed" else \
+        ("dob_nyquist_replica", "the report's replica (shown beside the deployed design)")
+    return to_block(fig, name, f"Nyquist plot of {who}, L = G_PD P (broken at the PD output, the "
                     f"loop of the margin tables) on each of the {len(cases)} plant cases, positive frequencies "
                     "(negative ones lighter); dashed: the circle |1 + L| = 1/S_max of the |S| limit. "
                     + (f"Unstable cases (closed-loop poles, the loop check): {', '.join(bad)}." if bad else
@@ -255,7 +271,7 @@ def fig_gang_of_four(cases: list[CaseResponse], lspec: LoopSpec, unit: tuple[str
         order = [*range(1, len(cases)), 0]  # the nominal plant drawn last, on top
         for k in order:
             c = cases[k]
-            f, h = decimate(c.f_hz, fn(c), n_bins=300 if k == 0 or not c.stable else 120, log=True)
+            f, h = decimate(c.f_hz, fn(c), n_bins=300 if k == 0 or not c.stable else 50, log=True)
             kw = ({"color": "tab:red", "lw": 1.2} if not c.stable else
                   {"color": "k", "lw": 1.2} if k == 0 else {"color": "0.6", "lw": 0.5})
             a.semilogx(f, 20 * np.log10(np.abs(h)), **kw)

@@ -15,7 +15,7 @@ from designer.export.closed_loop import QuantizedLoopCheck
 from designer.export.spec import ExportSpec
 from designer.export.verify import NUMERICAL_ZERO, ExportVerification
 from designer.report.blocks import Block, Certificate, Figure, Table, Text
-from designer.report.figures import figure, to_block
+from designer.report.figures import decimate, figure, line_style, to_block
 
 __all__ = ["blocks", "certificates", "summary_dict", "headline", "no_filters_text", "response_figure",
            "headroom_text"]
@@ -36,8 +36,21 @@ def no_filters_text() -> str:
             "export_filters() on its data), so no coefficients.h was written.")
 
 
+def _checked(mag: np.ndarray, floor_db: float | None) -> np.ndarray:
+    """The grid points the re-verification uses (:func:`designer.export.forms.response_errors`)."""
+    peak = float(mag.max()) if mag.size else 0.0
+    keep = mag > NUMERICAL_ZERO * peak
+    if floor_db is not None:
+        keep &= mag >= peak * 10 ** (floor_db / 20)
+    return keep
+
+
 def response_figure(ver: ExportVerification) -> Figure:
     """Responses of the exported filters (float64 against float32 and fixed point) and their magnitude errors.
+
+    The error panel draws, in colour, exactly the points the table's check uses (the numerical zeros and,
+    with ``export.floor_db``, the points further below each filter's peak are left out); the points left out
+    are drawn in light grey, so a variant that departs there is visibly not part of the PASS.
 
     Parameters
     ----------
@@ -46,22 +59,28 @@ def response_figure(ver: ExportVerification) -> Figure:
     """
     from matplotlib.lines import Line2D
 
-    fig, ax = figure(1, 2, width_in=10.0, height_in=4.0)
+    fig, ax = figure(1, 2, width_in=10.0, height_in=4.4)
     am, ae = ax[0, 0], ax[0, 1]
-    colors = [f"C{i % 10}" for i in range(len(ver.filters))]
-    for fc, col in zip(ver.filters, colors):
+    floor = ver.spec.floor_db
+    for i, fc in enumerate(ver.filters):
+        col = line_style(i)["color"]
+        mark = {} if i < 10 else {"marker": "osv^D"[(i // 10 - 1) % 5], "markevery": 0.1, "ms": 3.5}
         mag = np.abs(fc.response)
-        keep = mag > NUMERICAL_ZERO * mag.max()  # e.g. a zero exactly at Nyquist is not drawn
-        mag = np.where(keep, mag, np.nan)
-        am.semilogx(fc.f_hz, 20 * np.log10(mag), color=col, lw=1.2, label=f"{fc.name} (float64)")
+        nonzero = mag > NUMERICAL_ZERO * mag.max()  # e.g. a zero exactly at Nyquist is not drawn
+        used = _checked(mag, floor)
+        am.semilogx(*decimate(fc.f_hz, 20 * np.log10(np.where(nonzero, mag, np.nan)), n_bins=250, log=True),
+                    lw=1.2, label=f"{fc.name} (float64)", color=col, **mark)
         for vc in fc.variants:
             style = "--" if vc.variant == "fixed" else ":"
-            mq = np.where(keep, np.abs(vc.response), np.nan)
-            am.semilogx(fc.f_hz, 20 * np.log10(mq), style, color=col, lw=0.9)
+            mq = np.where(nonzero, np.abs(vc.response), np.nan)
+            am.semilogx(*decimate(fc.f_hz, 20 * np.log10(mq), n_bins=250, log=True), style, color=col, lw=0.9)
             with np.errstate(divide="ignore", invalid="ignore"):
-                err = np.abs(20 * np.log10(mq / mag))
-            err = np.where(np.isfinite(err), np.maximum(err, 1e-14), np.nan)
-            ae.loglog(fc.f_hz, err, style, color=col, lw=0.9)
+                err = np.abs(20 * np.log10(np.abs(vc.response) / mag))
+            err = np.where(np.isfinite(err) & nonzero, np.maximum(err, 1e-14), np.nan)
+            f_d, e_in, e_out = decimate(fc.f_hz, np.where(used, err, np.nan), np.where(used, np.nan, err),
+                                        n_bins=250, log=True)
+            ae.loglog(f_d, e_in, style, color=col, lw=0.9, **mark)
+            ae.loglog(f_d, e_out, style, color="0.8", lw=0.7)
     am.set_xlabel("frequency [Hz]")
     am.set_ylabel("magnitude [dB]")
     am.set_title("float64 (solid), fixed point (dashed), float32 (dotted)", fontsize=9)
@@ -69,13 +88,19 @@ def response_figure(ver: ExportVerification) -> Figure:
     ae.set_xlabel("frequency [Hz]")
     ae.set_ylabel("|magnitude error| [dB]")
     ae.set_title("error of the quantised responses (colours as left)", fontsize=9)
-    am.legend(fontsize=7)
-    styles = [("--", ver.spec.fixed_label), (":", "float32"), ("-.", f"tolerance {ver.spec.tolerance_db:g} dB")]
-    ae.legend([Line2D([], [], color="k", ls=ls, lw=0.9) for ls, _ in styles], [t for _, t in styles], fontsize=7,
-              loc="lower right")
+    am.legend(fontsize=6, ncol=2)
+    styles = [("--", "k", ver.spec.fixed_label), (":", "k", "float32"),
+              ("-.", "k", f"tolerance {ver.spec.tolerance_db:g} dB"),
+              ("-", "0.8", "left out of the check" + (f" (> {-floor:g} dB below the peak)" if floor is not None
+                                                      else " (numerical zeros)"))]
+    ae.legend([Line2D([], [], color=c, ls=ls, lw=0.9) for ls, c, _ in styles], [t for _, _, t in styles],
+              fontsize=7, loc="lower right")
+    floor_txt = (f"points more than {-floor:g} dB below a filter's peak and numerical zeros are left out of the "
+                 f"check (light grey)" if floor is not None else "numerical zeros are left out of the check")
     return to_block(fig, "export_quantized_responses",
                     "Frequency responses of the exported filters: the float64 design against its float32 and "
-                    f"{ver.spec.fixed_label} coefficients (left), and the magnitude error (right).")
+                    f"{ver.spec.fixed_label} coefficients (left), and the magnitude error (right) on the points the "
+                    f"re-verification table checks; {floor_txt}.")
 
 
 def _verification_table(ver: ExportVerification) -> Table:

@@ -160,17 +160,23 @@ def _design_text(r: IlcReport) -> str:
     bw = _bandwidth_hz(dep)
     return (
         _learning_text(r)
-        + f"; Q_ILC = eq. 4.12 with {len(dep.betas)} zero pairs, b = {[round(b, 4) for b in dep.betas]} (bandwidth "
-          f"{bw if bw is not None else float('nan'):.0f} Hz"
+        + f"; Q_ILC = eq. 4.12 with {len(dep.betas)} zero pairs, b = {[round(b, 4) for b in dep.betas]} ("
+          + (f"bandwidth {bw:.0f} Hz" if bw is not None and np.isfinite(bw) else "no -3 dB bandwidth below Nyquist")
         + (f"; the widest Q_ILC certifying the {qd.certified_set} set among {qd.n_evaluated} zero placements; "
            f"the report's example b = {REPORT_Q_BETAS} has {qd.report_betas_bandwidth_hz:.0f} Hz" if qd else "")
         + (f"; {dep.robust_note}" if dep.robust_note else "")
         + (f"; closed loop unstable (cannot learn, certificate fails): {', '.join(unstable)}" if unstable else "")
         + f"). Convergence (eq. 4.9): per case, max |1 - Q L T_u| <= 1 + {spec.growth_tolerance:g} and a "
           f"normalised margin >= {spec.convergence_margin} where Q >= -3 dB; {cert.cases_passed}/{cert.cases_total} "
-          f"cases pass (nominal: max rho {cert.rho_max[nid]:.6f}); worst {cert.worst_case} near "
-          f"{cert.worst_f_hz:.0f} Hz; lifted-matrix norm "
-          f"||I - Q L T_u|| = {cert.lifted_norm:.6f} for a {loops.lifted_samples}-sample trial (nominal). Theorem "
+          f"cases pass (nominal: max rho {cert.rho_max[nid]:.6f}); worst {cert.worst_case}"
+          + (f" near {cert.worst_f_hz:.0f} Hz" if cert.worst_f_hz is not None and np.isfinite(cert.worst_f_hz)
+             else "")
+          + (f"; lifted-matrix norm ||I - Q L T_u|| = {cert.lifted_norm:.6f} for a {loops.lifted_samples}-sample "
+             "trial (nominal): the largest singular value of the map from one trial's error to the next over a "
+             "finite trial, the factor by which the 2-norm of the error can grow from trial to trial (below 1: "
+             "monotone convergence in that norm; the frequency-domain condition above is its long-trial limit)"
+             if cert.lifted_norm is not None and np.isfinite(cert.lifted_norm) else "")
+          + ". Theorem "
           f"4.1: eq. 4.6 holds for simulated trials to {th.max_rel_residual:.1e} of the error "
           f"({th.residual_vs_reference:.1e} of the positions); a 10x larger nu changes the propagation by "
           f"{th.nu_rel_effect:.1e} (rejected perfectly). Norms: true error y_d - (y + d) over all samples of a "

@@ -9,7 +9,7 @@ from designer.report.blocks import Certificate, Table, Text
 from designer.report.figures import figure, to_block
 from designer.simulation.robust_ilc import ITERATION_GAIN, RobustIlcSpec, RobustIlcStudy
 
-__all__ = ["LABEL", "blocks", "certificates", "summary", "published", "headline"]
+__all__ = ["LABEL", "blocks", "certificates", "summary", "published", "headline", "nu_hat_drift"]
 
 #: Names of the methods in the report.
 LABEL = {
@@ -49,22 +49,54 @@ def _norms_figure(study: RobustIlcStudy, spec: RobustIlcSpec):
                                              "reference (report Fig. 5.1, 5.2, 5.4, 5.6).")
 
 
+def nu_hat_drift(nu_hat_track: np.ndarray, nu_track: np.ndarray, ts_s: float) -> tuple[float, float, float]:
+    """``(a, b, residual)``: the least-squares fit ``nu_hat - nu = a + b t`` over the trial and its largest residual.
+
+    The estimate subtracts the model ``P i`` simulated from rest, while every trial starts from the pre-rolled
+    loop state (:class:`~designer.simulation.trials.TrialSetup`, ``preroll_samples``): ``nu_hat`` then carries
+    the free response of the double integrator's initial position ``a`` [track] and velocity ``b`` [track/s].
+    ``T_d`` removes such a ramp (its double zero at DC), so the learned correction differs only in a start
+    transient; a residual far below ``nu`` shows that this is all that separates the estimate from ``nu``.
+
+    Parameters
+    ----------
+    nu_hat_track, nu_track : numpy.ndarray
+        The estimate and the true ``nu`` of one trial [track].
+    ts_s : float
+        Sample time [s].
+    """
+    r = np.asarray(nu_hat_track, float) - np.asarray(nu_track, float)
+    t = np.arange(r.size) * ts_s
+    basis = np.c_[np.ones_like(t), t]
+    coef = np.linalg.lstsq(basis, r, rcond=None)[0]
+    return float(coef[0]), float(coef[1]), float(np.max(np.abs(r - basis @ coef)))
+
+
 def _nu_figure(study: RobustIlcStudy, nu_track: np.ndarray, ts_s: float):
     nu_only = study.nu_only
     fig, ax = figure(1, 2, width_in=9.5, height_in=3.4)
-    ax[0, 0].plot(np.arange(1, nu_only.l2_tp.size + 1), nu_only.l2_tp, "o-")
+    ax[0, 0].semilogy(np.arange(1, nu_only.l2_tp.size + 1), nu_only.l2_tp, "o-")
     ax[0, 0].set_xlabel("trial")
-    ax[0, 0].set_ylabel("l2 [TP], nu only")
+    ax[0, 0].set_ylabel("l2 [TP], nu only (log)")
     t = np.arange(nu_track.size) * ts_s
     sel = t < 0.05
-    ax[0, 1].plot(t[sel], nu_track[sel], lw=1, label="nu")
+    ax[0, 1].plot(t[sel], nu_track[sel], lw=1.6, label="nu")
+    caption = "Repetitive disturbance only: l2 per trial and nu against its estimate (report Fig. 5.7)."
     if nu_only.nu_hat_track is not None:
+        a, b, res = nu_hat_drift(nu_only.nu_hat_track, nu_track, ts_s)
         ax[0, 1].plot(t[sel], nu_only.nu_hat_track[sel], "--", lw=1, label="nu_hat")
+        ax[0, 1].plot(t[sel], nu_only.nu_hat_track[sel] - a - b * t[sel], ":", lw=1.4, color="k",
+                      label="nu_hat - (a + b t)")
+        caption += (f" The estimate climbs away from nu: nu_hat - nu = a + b t over the whole trial, a = {a:.4g} "
+                    f"track, b = {b:.4g} track/s, largest residual {res:.2g} track (max |nu| "
+                    f"{np.max(np.abs(nu_track)):.3g} track). a and b are the position and velocity of the plant "
+                    f"at the trial start (the loop is pre-rolled) whose free response the law's model P i, "
+                    f"simulated from rest, leaves in nu_hat; T_d removes a ramp, so the learned correction differs "
+                    f"only in a transient at the trial start. Dotted: nu_hat with the ramp removed, on nu.")
     ax[0, 1].set_xlabel("time [s]")
     ax[0, 1].set_ylabel("[track]")
     ax[0, 1].legend(fontsize=8)
-    return to_block(fig, "robust_ilc_nu_estimate", "Repetitive disturbance only: l2 per trial and nu against its "
-                                                   "estimate (report Fig. 5.7).")
+    return to_block(fig, "robust_ilc_nu_estimate", caption)
 
 
 def _gain_text(study: RobustIlcStudy, spec: RobustIlcSpec) -> Text:

@@ -12,7 +12,7 @@ import scipy.signal as sig
 
 from designer.lti.statespace import StateSpace
 from designer.report.blocks import Certificate, Table, Text
-from designer.report.figures import figure, to_block
+from designer.report.figures import decimate, figure, to_block
 from designer.simulation.spiral import SpiralSpec, SpiralStudy
 from designer.synthesis.zpet import ZpetDesign, ZpetSpec
 from designer.trajectory.spiral import Trajectory
@@ -66,7 +66,7 @@ def _deterministic_figure(study: SpiralStudy, tr: Trajectory):
     ax[0, 0].plot(t, study.deterministic_y_track, "--", lw=1, label="y")
     ax[0, 0].set_ylabel("position [track]")
     ax[0, 0].legend(fontsize=8)
-    ax[1, 0].plot(t, study.deterministic_error_tp, lw=0.8)
+    ax[1, 0].plot(*decimate(t, study.deterministic_error_tp, n_bins=1500), lw=0.8)
     ax[1, 0].set_ylabel("error [TP]")
     ax[1, 0].set_xlabel("time [s]")
     for a in ax[:, 0]:
@@ -77,13 +77,13 @@ def _deterministic_figure(study: SpiralStudy, tr: Trajectory):
 
 def _traces_figure(study: SpiralStudy, tr: Trajectory):
     wm, t = tr.writing_mask, tr.t_s
-    fig, ax = figure(2, 1, height_in=5.0, sharex=True)
+    fig, ax = figure(2, 1, height_in=5.0, sharex=True, sharey=True)
     for i, k in enumerate(_LOOPS):
-        ax[i, 0].plot(t[wm], study.noisy[k].first_error_tp[wm], lw=0.5)
+        ax[i, 0].plot(*decimate(t[wm], study.noisy[k].first_error_tp[wm], n_bins=1500), lw=0.5)
         ax[i, 0].set_ylabel(f"{k} [TP]")
     ax[1, 0].set_xlabel("time [s]")
     return to_block(fig, "spiral_noisy_traces", "Tracking error in the writing region, standard vs shaped DOB, same "
-                                                "disturbances (report Fig. 3.24, 3.26).")
+                                                "disturbances (report Fig. 3.24, 3.26); both on one error scale.")
 
 
 def _spectra_figure(study: SpiralStudy, tr: Trajectory, w_to_y: Mapping[str, StateSpace], f: np.ndarray):
