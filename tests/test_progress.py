@@ -129,3 +129,29 @@ def test_format_duration():
     assert format_duration(42.4) == "42 s"
     assert format_duration(185) == "3 min 05 s"
     assert format_duration(3720) == "1 h 02 min"
+
+
+def test_eta_follows_a_counted_task_once_a_tenth_is_done():
+    buf, clock = io.StringIO(), _Clock()
+    p = Progress(stream=buf, plan=[100.0], clock=clock)
+    with p.stage("Counted"):
+        clock.t += 50.0  # a long set-up before the task: not part of its rate
+        task = p.task(10, "trials")
+        clock.t += 1.0
+        task.advance()  # a tenth in 1 s: 9 s left, not the set-up's 50 s scaled
+        assert p._status()[1] == "run eta 9.0 s"
+        clock.t += 1.0
+        task.advance()
+        assert p._status()[1] == "run eta 8.0 s"
+
+
+def test_cli_run_writes_plain_stage_lines_to_a_log(tmp_path, capsys):
+    from pathlib import Path
+
+    from designer.cli import main
+
+    problem = Path(__file__).resolve().parents[1] / "problems" / "nss_spiral.toml"
+    assert main(["run", str(problem), "--stages", "plant", "--out", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err.splitlines()
+    stage = [ln for ln in err if _STAMP.match(ln)]
+    assert len(stage) == 2 and " start: " in stage[0] and " done: " in stage[1], err

@@ -46,7 +46,7 @@ def _run(summary: dict | None = None) -> RunResult:
 
 def test_design_rows_read_the_summary_keys():
     rows = dict(design_rows(SUMMARY))
-    assert rows["DOB structure"].startswith("{4100, 5000} Hz, m = 5, binomial3; notches at 3690, 4944 Hz")
+    assert rows["DOB structure"].startswith("{4100, 5000} Hz, m = 5, binomial3; notch centres 3690, 4944 Hz")
     assert rows["Q family and cutoff"] == "binomial3; 2789 Hz cutoff"
     assert rows["nominal-model delay"] == "6 samples in G_n (5 added)"
     assert rows["loop at the PD output (worst over the cases)"] == \

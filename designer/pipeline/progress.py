@@ -24,6 +24,7 @@ time.
 
 from __future__ import annotations
 
+import shutil
 import sys
 import threading
 import time
@@ -54,6 +55,12 @@ def format_duration(t_s: float) -> str:
     if t < 3600:
         return f"{int(t // 60)} min {int(t % 60):02d} s"
     return f"{int(t // 3600)} h {int(t % 3600 // 60):02d} min"
+
+
+def _columns() -> int:
+    """Width of the live display: the terminal's, 100 where it reports none."""
+    cols = shutil.get_terminal_size((100, 24)).columns
+    return cols if cols >= 40 else 100
 
 
 class _Eta:
@@ -159,8 +166,7 @@ class Progress:
             if self.mode == "live" and self._bar is not None:
                 step = f" - {self._step}" if self._step else ""
                 self._bar.set_description_str(f"{self._stage_tag()} {self._title}{step}"[:90], refresh=False)
-                self._bar.set_postfix_str(f"{format_duration(elapsed)}" + (f", {eta}" if eta else ""),
-                                          refresh=False)
+                self._bar.unit = f" {format_duration(elapsed)}" + (f", {eta}" if eta else "")  # shown after the bar
                 if self._eta.expected and self._index < len(self._eta.expected):
                     self._bar.n = min(self._index + (self._fraction(elapsed)), float(self._n_planned))
                 self._bar.refresh()
@@ -233,7 +239,7 @@ class Progress:
 
             with self._lock:
                 self._bar = tqdm(total=max(self._n_planned, 1), file=self.stream, position=0, leave=False,
-                                 dynamic_ncols=True, bar_format="{desc} |{bar:20}| {postfix}")
+                                 ncols=_columns(), unit="", bar_format="{desc} |{bar:20}|{unit}")
                 self._tick()
         self._stop = threading.Event()
         threading.Thread(target=self._ticker, args=(self._stop,), daemon=True, name="designer-progress").start()
@@ -289,7 +295,7 @@ class Progress:
                 from tqdm import tqdm
 
                 task.bar = tqdm(total=task.total, desc=f"  {label}", file=self.stream, position=1, leave=False,
-                                dynamic_ncols=True, mininterval=LIVE_REFRESH_S)
+                                ncols=_columns(), mininterval=LIVE_REFRESH_S)
         return task
 
     def _advanced(self, task: _Task, n: int) -> None:

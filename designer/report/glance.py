@@ -80,7 +80,7 @@ def _dob_rows(s: Mapping) -> list[tuple[str, str | None]]:
         f"the report's replica ({dep.get('replica_cutoff', _get(s, 'dob.deploy'))} cutoff)" if dep else None)
     notches = _get(s, "shaping.notch_f_hz") if not joint else [n["f_hz"] for n in dep.get("notches", [])]
     if structure and notches is not None:
-        structure += "; notches at " + (", ".join(f"{f:.0f}" for f in notches) + " Hz" if notches else "none")
+        structure += "; notch centres " + (", ".join(f"{f:.0f}" for f in notches) + " Hz" if notches else "none")
     q = _join(dep.get("q_family") if joint else _get(s, "dob.shaped_q_family"),
               _num(dep.get("q_cutoff_hz") if joint else dep.get("shaped_q_cutoff_hz"), ".0f", "Hz cutoff"))
     delay = _num(dep.get("shaped_delay_total_samples"), "d", "samples in G_n")

@@ -13,12 +13,13 @@ import numpy as np
 import scipy.signal as sig
 
 from designer.report.blocks import Certificate, Table, Text
-from designer.report.figures import decimate, figure, to_block
+from designer.report.figures import figure, to_block
+from designer.report.sections.ilc_figures import q_figure
 from designer.simulation.ilc_study import IlcStudy
 from designer.simulation.trial_run import TrialRun
 from designer.synthesis.ilc.certificate import ConvergenceCertificate, phase_reversal
 from designer.synthesis.ilc.design import IlcDesign, IlcFilters
-from designer.synthesis.ilc.filters import REPORT_Q_BETAS, q_ilc_response
+from designer.synthesis.ilc.filters import REPORT_Q_BETAS
 from designer.synthesis.ilc.loops import IlcLoops
 from designer.synthesis.ilc.spec import IlcSpec
 from designer.trajectory.spiral import Trajectory
@@ -236,40 +237,6 @@ def max_error_note(run: TrialRun, tr: Trajectory, k: int) -> str:
     return note
 
 
-def _q_figure(r: IlcReport):
-    dep, ts = r.design.deployed, r.loops.ts_s
-    f = np.linspace(1, 0.5 / ts, 2000)
-    fig, ax = figure(1, 2, width_in=9.5, height_in=3.6)
-    if dep.betas:
-        ax[0, 0].plot(f, q_ilc_response(dep.betas, f, ts), label=f"Q_ILC, b = {[round(b, 3) for b in dep.betas]}")
-    ax[0, 0].plot(f, q_ilc_response(REPORT_Q_BETAS, f, ts), "--", label=f"report example b = {REPORT_Q_BETAS}")
-    ax[0, 0].set_xlabel("frequency [Hz]")
-    ax[0, 0].set_ylabel("Q_ILC")
-    ax[0, 0].legend(fontsize=7)
-    tol = r.spec.growth_tolerance
-    curves = {cid: (fc, np.abs(1 - dep.q_response(fc) * dep.learning.freqresp(fc) * tu))
-              for cid, (fc, tu) in r.loops.stable_cases.items()}
-    worst = max(curves, key=lambda c: float(np.max(curves[c][1]))) if curves else None
-    for cid, (fc, rho) in curves.items():
-        if cid != worst:
-            ax[0, 1].loglog(*decimate(fc, rho, n_bins=300, log=True), lw=0.5, color="0.6")
-    if worst is not None:
-        fc, rho = curves[worst]
-        k = int(np.argmax(rho))
-        ax[0, 1].loglog(*decimate(fc, rho, n_bins=600, log=True), lw=1.2, color="tab:red",
-                        label=f"worst case {worst}: max {rho[k]:.6f} at {fc[k]:.0f} Hz")
-        ax[0, 1].plot([fc[k]], [rho[k]], "o", color="tab:red", ms=4)
-    ax[0, 1].plot([], [], lw=0.5, color="0.6", label=f"the other {max(len(curves) - 1, 0)} stable cases")
-    ax[0, 1].axhline(1.0, color="k", lw=0.8, label="1")
-    ax[0, 1].axhline(1.0 + tol, color="k", lw=0.8, ls="--", label=f"criterion 1 + {tol:g}")
-    ax[0, 1].set_xlabel("frequency [Hz]")
-    ax[0, 1].set_ylabel("|1 - Q L T_u| (log)")
-    ax[0, 1].legend(fontsize=7, loc="lower left")
-    return to_block(fig, "ilc_q_and_convergence", "Q_ILC response (report Fig. 4.8) and the convergence factor "
-                    f"|1 - Q L T_u| of eq. 4.9 for every stable plant case on a log scale (grey), the worst case in "
-                    f"red; the certificate requires it to stay at or below 1 + {tol:g} (dashed) at every frequency.")
-
-
 def _deterministic_figure(r: IlcReport):
     det, dep, ts = r.study.deterministic, r.study.deterministic_deployed, r.loops.ts_s
     fig, ax = figure(2, 1, height_in=5.0)
@@ -362,8 +329,8 @@ def blocks(r: IlcReport) -> tuple:
         Design and study.
     """
     fir = (_tradeoff_table(r),) if r.design.deployed.fir is not None else ()
-    return (Text(_design_text(r)), Text(_deterministic_text(r)), _q_figure(r), _deterministic_figure(r),
-            _noisy_figure(r), _alternatives_table(r), *fir, _case_table(r))
+    return (Text(_design_text(r)), Text(_deterministic_text(r)), q_figure(r.design.deployed, r.loops, r.spec),
+            _deterministic_figure(r), _noisy_figure(r), _alternatives_table(r), *fir, _case_table(r))
 
 
 def _stable_cases_passed(r: IlcReport) -> tuple[int, int]:
