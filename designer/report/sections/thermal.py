@@ -87,7 +87,7 @@ def _endpoint_figure(study: ThermalStudy, spec: ThermalSpec):
 
 def _writing_figure(study: ThermalStudy):
     runs = list(study.learning.values())
-    fig, ax = figure(1, len(runs), width_in=4.8 * len(runs), height_in=3.4)
+    fig, ax = figure(1, len(runs), width_in=4.8 * len(runs), height_in=3.4, sharey=True)  # one scale
     for a, run in zip(ax[0], runs):
         for v, loop in run.loops.items():
             a.plot(np.arange(1, loop.writing_linf_tp.size + 1), loop.writing_linf_tp, lw=1, color=COLOR[v],
@@ -98,7 +98,7 @@ def _writing_figure(study: ThermalStudy):
         a.set_ylabel("writing-region max |e| [TP]")
     ax[0, 0].legend(fontsize=7)
     return to_block(fig, "thermal_writing", "Writing-region error per closed-loop spiral (the no-scaling law's loop "
-                                            "is the no-drift loop).")
+                                            "is the no-drift loop); one error scale for every learning law.")
 
 
 def _drift_figure(study: ThermalStudy):
