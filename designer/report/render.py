@@ -190,7 +190,7 @@ def _md_glance(g: Glance) -> list[str]:
         lines += _md_table(("check", "role", "value", "limit", "reason"),
                            [(c.name, c.role, c.value, c.limit, c.note) for c in g.findings]) + [""]
     if g.published:
-        lines += ["### Key numbers beside the report's published numbers", ""]
+        lines += ["### Key numbers: the report's published numbers beside this run", ""]
         lines += _md_table(("quantity", "report", "this run", "status", "explanation"), g.published) + [""]
     return lines
 
