@@ -135,7 +135,7 @@ def figure(nrows: int = 1, ncols: int = 1, width_in: float = 7.5, height_in: flo
     return fig, ax
 
 
-def to_png(fig: MplFigure, dpi: int = _DPI) -> bytes:
+def to_png(fig: MplFigure, dpi: int = _DPI, layout: bool = True) -> bytes:
     """Render and close ``fig``; PNG metadata stripped so bytes are reproducible.
 
     Parameters
@@ -144,11 +144,14 @@ def to_png(fig: MplFigure, dpi: int = _DPI) -> bytes:
         The figure (closed afterwards).
     dpi : int
         Resolution.
+    layout : bool
+        Apply ``tight_layout`` first (off when the caller already has).
     """
     import matplotlib.pyplot as plt
 
     buf = io.BytesIO()
-    fig.tight_layout()
+    if layout:
+        fig.tight_layout()
     fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
     plt.close(fig)
     return buf.getvalue()
@@ -188,12 +191,13 @@ def to_block(fig: MplFigure, name: str, caption: str, dpi: int | None = None, ve
         Also render the SVG for the HTML report (dropped when larger than :data:`SVG_MAX_BYTES`).
     """
     svg = None
+    fig.tight_layout()
     if vector:
-        fig.tight_layout()
         svg = to_svg(fig)
         if len(svg) > SVG_MAX_BYTES:
             svg = None
-    return Figure(name=name, png=to_png(fig, _DPI_VAR.get() if dpi is None else dpi), caption=caption, svg=svg)
+    return Figure(name=name, png=to_png(fig, _DPI_VAR.get() if dpi is None else dpi, layout=False), caption=caption,
+                  svg=svg)
 
 
 def bode_axes(height_in: float = 4.8) -> tuple[MplFigure, Axes, Axes]:

@@ -18,6 +18,7 @@ break points are drawn:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +26,7 @@ import numpy as np
 from designer.lti._common import frozen_array
 from designer.lti.convert import to_zpk
 from designer.lti.frequency import SchurResponse, resonance_grid
+from designer.plants.modal import DiscretePlant
 from designer.plants.spec import PlantModel
 from designer.report.blocks import Figure
 from designer.report.figures import decimate, figure, to_block
@@ -109,21 +111,21 @@ def case_responses(d: DobDesign, plant: PlantModel, lspec: LoopSpec, dspec: DobS
     for k, v in _LAST:
         if all(a is b for a, b in zip(k[:2], key[:2])) and k[2:] == key[2:]:
             return list(v)
+    cases = d.cases or tuple(plant.case_models())  # the discretised cases the design verified
     if which == "replica":
-        out = _evaluate(d.replica, d.loop_shaped, plant, lspec, dspec)
+        out = _evaluate(d.replica, d.loop_shaped, cases, plant.ts_s, lspec, dspec)
     else:
-        out = _evaluate(d.shaped, _deployed_check(d), plant, lspec, dspec)
+        out = _evaluate(d.shaped, _deployed_check(d), cases, plant.ts_s, lspec, dspec)
     _LAST[:] = [*(e for e in _LAST if e[0][0] is d), (key, tuple(out))][-2:]
     return out
 
 
-def _evaluate(c: DobController, check: LoopCheck, plant: PlantModel, lspec: LoopSpec,
-              dspec: DobSpec) -> list[CaseResponse]:
-    ts = plant.ts_s
+def _evaluate(c: DobController, check: LoopCheck, cases: Sequence[tuple[str, DiscretePlant]], ts: float,
+              lspec: LoopSpec, dspec: DobSpec) -> list[CaseResponse]:
     gs = to_zpk(c.shaping) if c.shaping is not None else None
     verdict = {k.case_id: k.stable for k in check.cases}
     out = []
-    for cid, p in plant.case_models():
+    for cid, p in cases:
         poles = p.ss.poles()
         if gs is not None:
             poles = np.concatenate([poles, gs.poles])
