@@ -131,3 +131,13 @@ def test_nu_hat_drift_recovers_the_initial_state_ramp():
     nu = 0.15 * np.sin(2 * np.pi * 120 * t)
     a, b, res = nu_hat_drift(nu + 0.1428 + 37.7 * t, nu, ts)
     assert abs(a - 0.1428) < 1e-9 and abs(b - 37.7) < 1e-7 and res < 1e-9
+
+
+def test_table_cells_without_a_value_read_n_a():
+    from designer.report.blocks import Table
+
+    prob = problem_from_dict({"schema": 1, "kind": "plant_study", "name": "cells", "stages": ["plant"]})
+    out = StageOutput(section=ReportSection("S", (Table(("a", "b"), ((float("nan"), float("inf")),)),)))
+    res = RunResult(problem=prob, order=["plant"], outputs={"plant": out}, timings_s={"plant": 0.0})
+    for text in (render_html(res), render_markdown(res)):
+        assert "n/a" in text and not re.search(r"\bnan\b", text, re.IGNORECASE)

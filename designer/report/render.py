@@ -49,6 +49,8 @@ class RenderedRun(Protocol):
 def _fmt(v: Any) -> str:
     if isinstance(v, bool):
         return "yes" if v else "no"
+    if isinstance(v, float) and v != v:
+        return "n/a"  # a value the run does not have (an unstable case's margin), never "nan"
     if isinstance(v, float):
         return f"{v:.6g}"
     return str(v)

@@ -101,10 +101,12 @@ def _loop_table(d: DobDesign) -> Table:
                      "Closed loop from the measured data: Nyquist count (designer.synthesis.dob.nyquist) and the "
                      "margins of L on the measured points")
     return Table(("case", "shaped: pole radius", "stable", "crossover [Hz]", "PM [deg]", "GM [dB]",
-                  "|S| peak [dB]", "|Q Delta| peak", "standard: pole radius", "stable", "PM [deg]"),
+                  "|S| peak [dB]", "|S S_DOB| peak [dB] (plant output)", "|Q Delta| peak", "standard: pole radius",
+                  "stable", "PM [deg]"),
                  tuple((a.case_id, f"{a.max_pole_radius:.7f}", a.stable, a.margins.crossover_hz,
                         a.margins.phase_margin_deg, a.margins.gain_margin_db, a.margins.sensitivity_peak_db,
-                        a.small_gain_peak, f"{b.max_pole_radius:.7f}", b.stable, b.margins.phase_margin_deg)
+                        a.margins.output_sensitivity_peak_db, a.small_gain_peak, f"{b.max_pole_radius:.7f}", b.stable,
+                        b.margins.phase_margin_deg)
                        for a, b in zip(lc.cases, ls.cases)),
                  "Closed loop per plant case (poles of closed_loop(plant, controller); margins of L)")
 
