@@ -154,4 +154,5 @@ def test_cli_run_writes_plain_stage_lines_to_a_log(tmp_path, capsys):
     assert main(["run", str(problem), "--stages", "plant", "--out", str(tmp_path / "o")]) == 0
     err = capsys.readouterr().err.splitlines()
     stage = [ln for ln in err if _STAMP.match(ln)]
-    assert len(stage) == 2 and " start: " in stage[0] and " done: " in stage[1], err
+    assert " start: " in stage[0] and " done: " in stage[-1], err  # a heartbeat between them on a busy machine
+    assert sum(" start: " in ln for ln in stage) == 1 and sum(" done: " in ln for ln in stage) == 1, err
