@@ -27,6 +27,8 @@ from designer.plants.spec import PlantSpec, build_plant
 from designer.synthesis.dob.controller import nominal_double_integrator
 from designer.synthesis.dob.joint.certify import certify_design
 from designer.synthesis.dob.joint.evaluate import design_grid, log_design_grid
+from designer.synthesis.dob.joint.qfamily import q_family
+from designer.synthesis.dob.joint.robust import robust_optimum
 from designer.synthesis.dob.joint.search import StructureProblem, fixed_design
 from designer.synthesis.dob.joint.spec import DobJointSpec, Structure, candidate_modes
 from designer.synthesis.dob.notch import Notch
@@ -178,6 +180,36 @@ def test_bound_never_below_exhaustive_cutoff(small):
             p[:, 2, i] = rng.uniform(1 - spec.centre_range, 1 + spec.centre_range, n)
         fc = ev.evaluate(st, p)[1]
         assert np.max(fc) > 0 and fub >= np.max(fc) * (1 - 1e-9)
+
+
+def test_closing_pass_leaves_no_structure_open(small):
+    """With a budget of one optimisation the closing pass optimises every structure its bound does not prune."""
+    plant, spec, cands, grid = small
+    pr = StructureProblem(grid, cands, spec, True, True, 40, None, "small", 1, s_dob_max_db=7.0)
+    base = robust_optimum(pr, max_optimised=1, floor_hz=10.0, polish=0)
+    pr = StructureProblem(grid, cands, spec, True, True, 40, None, "small", 1, s_dob_max_db=7.0)
+    full = robust_optimum(pr, max_optimised=1, floor_hz=10.0, polish=0, close=True)
+    assert base.n_open > 0
+    assert full.n_open == 0 and full.covered
+    assert full.best.objective >= base.best.objective
+    closed = [r for r in full.records if r.closing]
+    assert closed and all(r.status == "optimised" and np.isfinite(r.objective) for r in closed)
+    # a closing value is a design of its structure: never above the structure's valid bound
+    assert all(r.objective <= r.bound + 1e-9 for r in closed)
+
+
+def test_bound_binding_point_is_where_the_box_bound_binds(small):
+    """The binding point of a box bound: its cutoff is the small-gain bound and |Q| |Delta|_lb = 1 - margin there."""
+    plant, spec, cands, grid = small
+    pr = StructureProblem(grid, cands, spec, True, True, 40, None, "small", 1, s_dob_max_db=7.0)
+    st = Structure((0, 1), 3, "binomial3")
+    plant_i, f_hz, fc_ub, d_lb = pr.bounds.binding_point(st)
+    fub = float(pr.bounds.structure_bound(st.modes, ["binomial3"], [st.delay])[1][0, 0])
+    assert fc_ub == pytest.approx(fub, rel=tol(1e-14)) and plant_i == 0 and f_hz in set(pr.bounds.grid.f_hz)
+    k = int(np.flatnonzero(pr.bounds.grid.f_hz == f_hz)[0])
+    # binomial3: |Q|^2 = (1 + 9 u) / (1 + u)^3 at u = (W tau)^2, W the warped frequency of the point
+    u = (pr.bounds.grid.w_rad_s[k] / (2 * np.pi * fc_ub / q_family("binomial3").kappa)) ** 2
+    assert np.sqrt((1 + 9 * u) / (1 + u) ** 3) * d_lb == pytest.approx(1 - spec.margin, rel=tol(1e-14))
 
 
 def test_sdob_cutoff_is_feasible_and_tight(small):
