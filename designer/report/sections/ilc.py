@@ -14,11 +14,12 @@ import scipy.signal as sig
 
 from designer.report.blocks import Certificate, Table, Text
 from designer.report.figures import figure, to_block
+from designer.report.sections.ilc_figures import q_figure
 from designer.simulation.ilc_study import IlcStudy
 from designer.simulation.trial_run import TrialRun
 from designer.synthesis.ilc.certificate import ConvergenceCertificate, phase_reversal
 from designer.synthesis.ilc.design import IlcDesign, IlcFilters
-from designer.synthesis.ilc.filters import REPORT_Q_BETAS, q_ilc_response
+from designer.synthesis.ilc.filters import REPORT_Q_BETAS
 from designer.synthesis.ilc.loops import IlcLoops
 from designer.synthesis.ilc.residual import ResidualBand, residual_bands
 from designer.synthesis.ilc.spec import IlcSpec
@@ -163,17 +164,23 @@ def _design_text(r: IlcReport) -> str:
     bw = _bandwidth_hz(dep)
     return (
         _learning_text(r)
-        + f"; Q_ILC = eq. 4.12 with {len(dep.betas)} zero pairs, b = {[round(b, 4) for b in dep.betas]} (bandwidth "
-          f"{bw if bw is not None else float('nan'):.0f} Hz"
+        + f"; Q_ILC = eq. 4.12 with {len(dep.betas)} zero pairs, b = {[round(b, 4) for b in dep.betas]} ("
+          + (f"bandwidth {bw:.0f} Hz" if bw is not None and np.isfinite(bw) else "no -3 dB bandwidth below Nyquist")
         + (f"; the widest Q_ILC certifying the {qd.certified_set} set among {qd.n_evaluated} zero placements; "
            f"the report's example b = {REPORT_Q_BETAS} has {qd.report_betas_bandwidth_hz:.0f} Hz" if qd else "")
         + (f"; {dep.robust_note}" if dep.robust_note else "")
         + (f"; closed loop unstable (cannot learn, certificate fails): {', '.join(unstable)}" if unstable else "")
         + f"). Convergence (eq. 4.9): per case, max |1 - Q L T_u| <= 1 + {spec.growth_tolerance:g} and a "
           f"normalised margin >= {spec.convergence_margin} where Q >= -3 dB; {cert.cases_passed}/{cert.cases_total} "
-          f"cases pass (nominal: max rho {cert.rho_max[nid]:.6f}); worst {cert.worst_case} near "
-          f"{cert.worst_f_hz:.0f} Hz; lifted-matrix norm "
-          f"||I - Q L T_u|| = {cert.lifted_norm:.6f} for a {loops.lifted_samples}-sample trial (nominal). Theorem "
+          f"cases pass (nominal: max rho {cert.rho_max[nid]:.6f}); worst {cert.worst_case}"
+          + (f" near {cert.worst_f_hz:.0f} Hz" if cert.worst_f_hz is not None and np.isfinite(cert.worst_f_hz)
+             else "")
+          + (f"; lifted-matrix norm ||I - Q L T_u|| = {cert.lifted_norm:.6f} for a {loops.lifted_samples}-sample "
+             "trial (nominal): the largest singular value of the map from one trial's error to the next over a "
+             "finite trial, the factor by which the 2-norm of the error can grow from trial to trial (below 1: "
+             "monotone convergence in that norm; the frequency-domain condition above is its long-trial limit)"
+             if cert.lifted_norm is not None and np.isfinite(cert.lifted_norm) else "")
+          + ". Theorem "
           f"4.1: eq. 4.6 holds for simulated trials to {th.max_rel_residual:.1e} of the error "
           f"({th.residual_vs_reference:.1e} of the positions); a 10x larger nu changes the propagation by "
           f"{th.nu_rel_effect:.1e} (rejected perfectly). Norms: true error y_d - (y + d) over all samples of a "
@@ -231,25 +238,6 @@ def max_error_note(run: TrialRun, tr: Trajectory, k: int) -> str:
         note += ("; the acceleration steps after the writing region ring modes beyond Q_ILC's bandwidth "
                  "(trajectory.ramp_s makes them jerk limited)")
     return note
-
-
-def _q_figure(r: IlcReport):
-    dep, ts = r.design.deployed, r.loops.ts_s
-    f = np.linspace(1, 0.5 / ts, 2000)
-    fig, ax = figure(1, 2, width_in=9.5, height_in=3.6)
-    if dep.betas:
-        ax[0, 0].plot(f, q_ilc_response(dep.betas, f, ts), label=f"Q_ILC, b = {[round(b, 3) for b in dep.betas]}")
-    ax[0, 0].plot(f, q_ilc_response(REPORT_Q_BETAS, f, ts), "--", label=f"report example b = {REPORT_Q_BETAS}")
-    ax[0, 0].set_xlabel("frequency [Hz]")
-    ax[0, 0].set_ylabel("Q_ILC")
-    ax[0, 0].legend(fontsize=7)
-    for cid, (fc, tu) in r.loops.stable_cases.items():
-        ax[0, 1].semilogx(fc, np.abs(1 - dep.q_response(fc) * dep.learning.freqresp(fc) * tu), lw=0.5)
-    ax[0, 1].axhline(1.0, color="k", lw=0.8)
-    ax[0, 1].set_xlabel("frequency [Hz]")
-    ax[0, 1].set_ylabel("|1 - Q L T_u|, all cases")
-    return to_block(fig, "ilc_q_and_convergence", "Q_ILC response (report Fig. 4.8) and the convergence factor of "
-                                                  "eq. 4.9 for every plant case.")
 
 
 def _deterministic_figure(r: IlcReport):
@@ -347,8 +335,8 @@ def blocks(r: IlcReport) -> tuple:
         Design and study.
     """
     fir = (_tradeoff_table(r),) if r.design.deployed.fir is not None else ()
-    return (Text(_design_text(r)), Text(_deterministic_text(r)), _q_figure(r), _deterministic_figure(r),
-            _noisy_figure(r), _alternatives_table(r), *fir, _case_table(r))
+    return (Text(_design_text(r)), Text(_deterministic_text(r)), q_figure(r.design.deployed, r.loops, r.spec),
+            _deterministic_figure(r), _noisy_figure(r), _alternatives_table(r), *fir, _case_table(r))
 
 
 def _stable_cases_passed(r: IlcReport) -> tuple[int, int]:
