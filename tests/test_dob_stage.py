@@ -154,7 +154,8 @@ def test_report_section_renders(nss_run):
     assert "320" in md and "2000" in md
     assert f"{nss_run.outputs['dob'].data.q_shaped.f_c_hz:.1f}" in md
     figs = [b.name for b in nss_run.outputs["dob"].section.blocks if hasattr(b, "png")]
-    assert figs == ["dob_shaping_fit", "dob_shaping_filter", "dob_q_bounds", "dob_loop"]
+    assert figs == ["dob_shaping_fit", "dob_shaping_filter", "dob_q_bounds", "dob_loop", "dob_nyquist",
+                    "dob_gang_of_four", "dob_nyquist_replica"]
 
 
 def test_fea_problem_runs():

@@ -83,7 +83,7 @@ def test_report_has_every_section_and_figure(two_runs):
                   "ZPET feedforward and single-spiral writing", "Iterative learning control",
                   "Robust ILC", "DSP export", "Certificates", "beside this run", "Time per stage"):
         assert title in html, title
-    imgs = re.findall(r'<img alt="[^"]*" src="data:image/png;base64,([A-Za-z0-9+/=]+)"', html)
+    imgs = re.findall(r'<img alt="[^"]*" src="data:image/(?:png|svg\+xml);base64,([A-Za-z0-9+/=]+)"', html)
     assert len(imgs) >= 15
     assert "http://" not in html and "https://" not in html  # self-contained
 
