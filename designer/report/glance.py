@@ -68,6 +68,11 @@ def _num(v: Any, fmt: str = ".4g", unit: str = "") -> str | None:
     return f"{v:{fmt}}{(' ' + unit) if unit else ''}"
 
 
+def _kp(lp: Mapping) -> str | None:
+    v = _num(lp.get("kp"), ".4g", str(lp.get("gain_unit", "")))
+    return None if v is None else f"Kp {v}"
+
+
 def _join(*parts: str | None) -> str | None:
     got = [p for p in parts if p]
     return "; ".join(got) if got else None
@@ -99,7 +104,7 @@ def _loop_rows(s: Mapping) -> list[tuple[str, str | None]]:
               + (f" (unstable: {', '.join(unstable)})" if unstable else "")) if lp.get("total_cases") else None
     return [
         ("PD crossover", _join(_num(lp.get("crossover_hz"), ".0f", "Hz"),
-                               _num(lp.get("kp"), ".4g", f"Kp [{lp.get('gain_unit', '')}]"))),
+                               _kp(lp))),
         ("loop at the PD output (worst over the cases)",
          _join(_num(lp.get("worst_phase_margin_deg"), ".1f", "deg phase margin"),
                _num(lp.get("worst_gain_margin_db"), ".1f", "dB gain margin"),
