@@ -256,12 +256,19 @@ def _solve(data: list[_Case], active: list[np.ndarray], spec: RobustFirSpec, obj
     p_mat, cost = np.zeros((nx, nx)), np.zeros(nx)
     p_mat[:spec.n_taps, :spec.n_taps], cost[:spec.n_taps] = objective[0], objective[1]
     cost[spec.n_taps:] = 1e-6  # keeps the auxiliary variables bounded where their margin cone is homogeneous
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    settings.static_regularization_constant = 1e-6
-    sol = clarabel.DefaultSolver(sp.csc_matrix(np.triu(p_mat)), cost, a, b,
-                                 [clarabel.SecondOrderConeT(3)] * n_cones, settings).solve()
-    status = str(sol.status).split(".")[-1]
+    p_csc, cones = sp.csc_matrix(np.triu(p_mat)), [clarabel.SecondOrderConeT(3)] * n_cones
+    # if the solve stalls (InsufficientProgress, seen on badly scaled loops such as the replica's), it is
+    # repeated with more equilibration passes, then more regularisation; the result is re-checked on the
+    # whole grid either way
+    for reg, equilibrate in ((1e-6, 10), (1e-6, 50), (1e-5, 50)):
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        settings.static_regularization_constant = reg
+        settings.equilibrate_max_iter = equilibrate
+        sol = clarabel.DefaultSolver(p_csc, cost, a, b, cones, settings).solve()
+        status = str(sol.status).split(".")[-1]
+        if status in ("Solved", "AlmostSolved", "PrimalInfeasible", "AlmostPrimalInfeasible"):
+            break
     if status in ("PrimalInfeasible", "AlmostPrimalInfeasible"):
         raise InfeasibleDesignError(
             f"no FIR learning filter of {spec.n_taps} taps and preview {spec.preview_samples} keeps "
