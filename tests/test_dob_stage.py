@@ -155,7 +155,7 @@ def test_report_section_renders(nss_run):
     assert f"{nss_run.outputs['dob'].data.q_shaped.f_c_hz:.1f}" in md
     figs = [b.name for b in nss_run.outputs["dob"].section.blocks if hasattr(b, "png")]
     assert figs == ["dob_shaping_fit", "dob_shaping_filter", "dob_q_bounds", "dob_loop", "dob_nyquist",
-                    "dob_gang_of_four", "dob_nyquist_replica"]
+                    "dob_gang_of_four"]
 
 
 def test_fea_problem_runs():
