@@ -156,3 +156,21 @@ def test_cli_run_writes_plain_stage_lines_to_a_log(tmp_path, capsys):
     stage = [ln for ln in err if _STAMP.match(ln)]
     assert " start: " in stage[0] and " done: " in stage[-1], err  # a heartbeat between them on a busy machine
     assert sum(" start: " in ln for ln in stage) == 1 and sum(" done: " in ln for ln in stage) == 1, err
+
+
+def test_campaign_line_goes_to_the_live_display_not_the_terminal():
+    """Under the pipeline's live display the campaign's run count is its sub-step (no second line drawn)."""
+    import io
+    import types
+
+    from designer.campaign.execute import _Progress
+
+    steps: list[str] = []
+    stream = io.StringIO()
+    live = types.SimpleNamespace(mode="live", enabled=True, stream=stream, step=steps.append)
+    p = _Progress(live, total=4, resumed=1)
+    p.note("starting workers")
+    p.start()
+    p.advance(3)
+    assert stream.getvalue() == ""
+    assert steps[0] == "campaign: starting workers" and steps[-1].startswith("campaign: runs 4/4 (1 resumed)")

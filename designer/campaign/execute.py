@@ -197,6 +197,8 @@ class _Progress:
     def __init__(self, progress: ProgressDisplay | None, total: int, resumed: int):
         self.enabled = bool(progress is not None and getattr(progress, "enabled", False))
         self.stream = getattr(progress, "stream", sys.stderr)
+        # the pipeline's live display owns the terminal: the campaign's line goes there as its sub-step
+        self._step = getattr(progress, "step", None) if getattr(progress, "mode", None) == "live" else None
         self.label = "campaign"
         self.total, self.resumed, self.done = total, resumed, 0
         self.t0 = time.perf_counter()
@@ -204,7 +206,12 @@ class _Progress:
 
     def note(self, text: str) -> None:
         """Show a status line (e.g. while the cluster starts)."""
-        if self.enabled:
+        self._show(text)
+
+    def _show(self, text: str) -> None:
+        if self._step is not None:
+            self._step(f"{self.label}: {text}")
+        elif self.enabled:
             self.stream.write(f"\r  {self.label}: {text}\033[K")
             self.stream.flush()
 
@@ -225,9 +232,7 @@ class _Progress:
         left = self.total - self.resumed - self.done
         eta = f"eta {left / rate:.0f} s" if rate > 0 else "eta ?"
         res = f" ({self.resumed} resumed)" if self.resumed else ""
-        self.stream.write(f"\r  {self.label}: runs {self.resumed + self.done}/{self.total}{res} "
-                          f"{rate:.1f} runs/s {eta}\033[K")
-        self.stream.flush()
+        self._show(f"runs {self.resumed + self.done}/{self.total}{res} {rate:.1f} runs/s {eta}")
 
 
 @contextmanager
