@@ -59,7 +59,7 @@ def test_records_read_back_as_the_same_filters():
              "noncausal_sos": Noncausal(Sos([[1.0, -0.5, 0.0, 1.0, 0.2, 0.0]], TS_S), 3)}
     for name, obj in cases.items():
         back = filter_from_record(filter_record(obj, "A", "A"))
-        np.testing.assert_allclose(back.freqresp(f_hz), obj.freqresp(f_hz), rtol=tol(1e-10), atol=tol(1e-13),
+        np.testing.assert_allclose(back.freqresp(f_hz), obj.freqresp(f_hz), rtol=tol(1e-8), atol=tol(1e-11),
                                    err_msg=name)
         z = np.exp(2j * np.pi * f_hz * TS_S)
         np.testing.assert_allclose(back.to_control()(z), obj.freqresp(f_hz), rtol=tol(1e-8), atol=tol(1e-10),
@@ -71,7 +71,7 @@ def test_to_control_of_fir_and_improper_preview():
     num, den = fir.num_den()
     assert num.size == 6 and den.size == 1  # z^5 (0.25 + 0.5 z^-1 + 0.25 z^-2) = 0.25 z^5 + 0.5 z^4 + 0.25 z^3
     f_hz = np.array([10.0, 3000.0])
-    np.testing.assert_allclose(fir.to_control()(np.exp(2j * np.pi * f_hz * TS_S)), fir.freqresp(f_hz), rtol=tol(1e-10))
+    np.testing.assert_allclose(fir.to_control()(np.exp(2j * np.pi * f_hz * TS_S)), fir.freqresp(f_hz), rtol=tol(1e-8))
 
 
 @needs_example

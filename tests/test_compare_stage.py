@@ -102,8 +102,8 @@ def test_zpet_ilc_numbers_are_the_ilc_stage_numbers(result):
 
 
 @pytest.mark.xfail(reason="open: the constrained update is now solved and certified (KKT, gap <= 1e-6), but under "
-                          "limits at 90 % of the unconstrained peak current the QP's optimum leaves an error about "
-                          "900 x the first trial's on this loop; under investigation", strict=False)
+                          "limits at 90 % of the unconstrained peak current the QP's optimum leaves an error far "
+                          "above the first trial's on this loop; under investigation", strict=False)
 def test_noilc_error_norm_non_increasing_on_nominal_model(result):
     s = result.summary["compare"]
     for v in ("noilc", "noilc_constrained"):

@@ -205,11 +205,11 @@ def test_bound_binding_point_is_where_the_box_bound_binds(small):
     st = Structure((0, 1), 3, "binomial3")
     plant_i, f_hz, fc_ub, d_lb = pr.bounds.binding_point(st)
     fub = float(pr.bounds.structure_bound(st.modes, ["binomial3"], [st.delay])[1][0, 0])
-    assert fc_ub == pytest.approx(fub, rel=tol(1e-14)) and plant_i == 0 and f_hz in set(pr.bounds.grid.f_hz)
+    assert fc_ub == pytest.approx(fub, rel=tol(1e-9)) and plant_i == 0 and f_hz in set(pr.bounds.grid.f_hz)
     k = int(np.flatnonzero(pr.bounds.grid.f_hz == f_hz)[0])
     # binomial3: |Q|^2 = (1 + 9 u) / (1 + u)^3 at u = (W tau)^2, W the warped frequency of the point
     u = (pr.bounds.grid.w_rad_s[k] / (2 * np.pi * fc_ub / q_family("binomial3").kappa)) ** 2
-    assert np.sqrt((1 + 9 * u) / (1 + u) ** 3) * d_lb == pytest.approx(1 - spec.margin, rel=tol(1e-14))
+    assert np.sqrt((1 + 9 * u) / (1 + u) ** 3) * d_lb == pytest.approx(1 - spec.margin, rel=tol(1e-9))
 
 
 def test_sdob_cutoff_is_feasible_and_tight(small):

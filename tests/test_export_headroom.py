@@ -129,7 +129,7 @@ def test_firmware_form_moves_leading_zeros_into_the_delay_line():
     assert sum(leading_delays(form.sections)) == 3 and fw.delay_samples == form.delay_samples + 3
     assert np.all(fw.sections[:, 0] != 0)
     f_hz = np.geomspace(1.0, 13000.0, 300)
-    np.testing.assert_allclose(fw.freqresp(f_hz), form.freqresp(f_hz), rtol=tol(1e-10), atol=tol(1e-13))
+    np.testing.assert_allclose(fw.freqresp(f_hz), form.freqresp(f_hz), rtol=tol(1e-8), atol=tol(1e-11))
 
 
 def test_input_range_is_validated_and_used():

@@ -77,8 +77,8 @@ def test_full_length_reference_is_piqp_on_the_sparse_qp(case):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="open defect: at full length the tight-band interior point jams (steps of about 0.01, "
-                          "the primal residual stalls near twice the band) and reaches its iteration limit; the "
+@pytest.mark.xfail(reason="open defect: at full length the tight-band interior point jams (short steps, the "
+                          "primal residual stalls above the band) and reaches its iteration limit; the "
                           "PIQP fallback is slow", strict=False)
 def test_full_length_tight_error_band_is_solved_and_certified():
     """A band of 2 % of the unconstrained update's largest error at N = 26 400: whichever path answers (the
