@@ -19,7 +19,8 @@ from designer.synthesis.dob.q_cutoff import DobSpec
 from designer.synthesis.dob.result import DobDesign, JointDeployment
 from designer.synthesis.dob.roles import CUTOFF_STEP, ConstraintRole, binding_role
 
-__all__ = ["deployed_text", "deployed_tables", "deployed_certificates", "deployed_summary", "deployed_headline"]
+__all__ = ["deployed_text", "deployed_tables", "deployed_certificates", "deployed_summary", "deployed_headline",
+           "deployed_reach_table"]
 
 _TOL_DB = 1e-6
 
@@ -79,6 +80,40 @@ def _bound_text(d: DobDesign) -> str:
             f"parameters (a relaxation that no single design need attain).")
 
 
+def _reach_text(j: JointDeployment) -> str:
+    """The target-cutoff question: proved out of reach (by which limit), or the structures left open and bounds."""
+    r = j.reach
+    if r is None:
+        return ""
+    head = (f" Target cutoff {r.target_hz:g} Hz (branch and bound in each structure's notch parameters, "
+            f"|Q Delta_bar| <= {1 - j.optimum.margin:g} and |S_DOB| <= {r.s_max_db:g} dB on every case, at most "
+            f"{r.max_leaves} sub-boxes per structure, {r.leaves} evaluated): ")
+    if r.proved_impossible:
+        return head + (f"proved out of reach for every structure ({r.by_small_gain} by the small-gain bound alone, "
+                       f"{r.by_sdob} with the |S_DOB| proof); the sub-boxes are refuted by the {r.binding} limit, "
+                       f"so the deployed {j.design.q_cutoff_hz:.0f} Hz stands below a proven bound of "
+                       f"{r.target_hz:g} Hz.")
+    top = int(np.argmax(r.open_bounds_hz))
+    return head + (f"not reached, and not proved out of reach: {r.by_small_gain} structures excluded by the small "
+                   f"gain, {r.by_sdob} with the |S_DOB| proof, {len(r.open_structures)} left open when their budget "
+                   f"was spent, with cutoff bounds up to {r.max_bound_hz:.0f} Hz "
+                   f"({r.open_structures[top].describe(j.candidates)}); the refuted sub-boxes fall to the "
+                   f"{r.binding} limit.")
+
+
+def _reach_summary(j: JointDeployment) -> dict | None:
+    """The ``dob.deployed.reach`` keys (JSON-safe; ``None`` when no target cutoff is asked)."""
+    r = j.reach
+    if r is None:
+        return None
+    return {"target_hz": r.target_hz, "proved_impossible": r.proved_impossible, "bound_hz": r.max_bound_hz,
+            "open": len(r.open_structures), "binding": r.binding, "by_small_gain": r.by_small_gain,
+            "by_sdob": r.by_sdob, "leaves": r.leaves, "max_leaves": r.max_leaves, "s_dob_max_db": r.s_max_db,
+            "open_structures": [{"structure": st.describe(j.candidates), "cutoff_bound_hz": b}
+                                for b, st in sorted(zip(r.open_bounds_hz, r.open_structures),
+                                                    key=lambda t: -t[0])]}
+
+
 def _budget_text(opt) -> str:
     """How the structures beyond the budget of optimisations were treated."""
     closing = sum(1 for r in opt.records if r.status == "optimised" and r.closing)
@@ -112,14 +147,7 @@ def deployed_text(d: DobDesign, dspec: DobSpec, lspec: LoopSpec) -> Text:
                f"convex), not a proven global optimum: the optimised structures' box bounds reach J = "
                f"{opt.bound_objective:.4f} (they let every grid point take its own notch parameters within the box, "
                f"so they are valid but not tight)")
-    reach = ""
-    if j.reach is not None:
-        r = j.reach
-        reach = (f" Target cutoff {r.target_hz:g} Hz: " + (
-            f"proved out of reach for every structure ({r.by_small_gain} by the small-gain bound alone, "
-            f"{r.by_sdob} by the |S_DOB| limit)." if r.proved_impossible else
-            f"not reached, and not proved out of reach: {r.by_small_gain} structures excluded by the small-gain "
-            f"bound, {r.by_sdob} by the |S_DOB| limit, {len(r.open_structures)} left open by the box bounds."))
+    reach = _reach_text(j)
     return Text(
         f"Deployed DOB (dob.deploy = \"joint\"): the joint structure / Q-filter optimum over all {opt.n_plants} "
         f"plant cases, with |Q Delta_bar| <= {1 - opt.margin:g} (eq. 3.20) and |S_DOB| <= {j.s_dob_max_db:g} dB "
@@ -164,7 +192,8 @@ def deployed_tables(d: DobDesign) -> list[Table]:
                      tuple((r.structure.describe(j.candidates), r.bound, r.cutoff_bound_hz, r.objective,
                             r.q_cutoff_hz) for r in recs),
                      "Deployed DOB search: the best optimised structures"))
-    return out
+    reach = deployed_reach_table(d)
+    return out + ([reach] if reach is not None else [])
 
 
 def deployed_certificates(d: DobDesign, dspec: DobSpec, lspec: LoopSpec, diagnoses: DobDiagnoses | None = None
@@ -218,8 +247,27 @@ def deployed_certificates(d: DobDesign, dspec: DobSpec, lspec: LoopSpec, diagnos
                                          f"{j.design.objective:.4f})", role="study"),
     ] + ([Certificate(f"deployed DOB: cutoff >= {j.reach.target_hz:g} Hz, or proved out of reach",
                       j.reach.proved_impossible, f"{j.design.q_cutoff_hz:.0f} Hz; {len(j.reach.open_structures)} "
-                      f"structures not excluded", "reached, or every structure excluded", role="study")]
+                      f"structures not excluded (cutoff bound {j.reach.max_bound_hz:.0f} Hz)",
+                      "reached, or every structure excluded", role="study")]
          if j.reach is not None else [])
+
+
+def deployed_reach_table(d: DobDesign) -> Table | None:
+    """The target-cutoff question per structure not excluded by its small-gain bound (``None`` if not asked).
+
+    Parameters
+    ----------
+    d : DobDesign
+        The design (``d.joint`` set).
+    """
+    j = d.joint
+    if j.reach is None or not j.reach.refutations:
+        return None
+    runs = sorted(j.reach.refutations, key=lambda r: (r.refuted, -r.bound_hz))[:12]
+    return Table(("structure", "refuted", "cutoff bound [Hz]", "sub-boxes", "by small gain", "with |S_DOB|"),
+                 tuple((r.structure.describe(j.candidates), r.refuted, r.bound_hz, r.leaves, r.by_small_gain,
+                        r.by_sdob) for r in runs),
+                 f"Target cutoff {j.reach.target_hz:g} Hz: branch and bound per structure (open ones first)")
 
 
 def _bound_binding(d: DobDesign) -> dict | None:
@@ -256,7 +304,7 @@ def deployed_summary(d: DobDesign) -> dict:
                                      "cutoff_bound_hz": r.cutoff_bound_hz}
                                     for r in sorted((r for r in opt.records if r.status == "open"),
                                                     key=lambda r: -r.bound)]},
-            "pd_crossover_hz": j.pd.crossover_hz, "stable_cases": j.loop.n_stable, "total_cases": j.loop.n_total,
+            "reach": _reach_summary(j), "pd_crossover_hz": j.pd.crossover_hz, "stable_cases": j.loop.n_stable, "total_cases": j.loop.n_total,
             "constraints": [_role_dict(r) for r in j.roles],
             "binding_constraint": (None if binding_role(j.roles) is None else
                                    _role_dict(binding_role(j.roles))),

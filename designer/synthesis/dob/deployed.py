@@ -41,7 +41,8 @@ from designer.synthesis.dob.design import design_loop_pd
 from designer.synthesis.dob.joint.certify import certificate_grid, certify_design
 from designer.synthesis.dob.joint.qfamily import q_family, warped_rad_s
 from designer.synthesis.dob.joint.sensitivity import SdobLimit
-from designer.synthesis.dob.joint.robust import cutoff_reachable, joint_problem, robust_optimum
+from designer.synthesis.dob.joint.reach import cutoff_reachable
+from designer.synthesis.dob.joint.robust import joint_problem, robust_optimum
 from designer.synthesis.dob.joint.spec import DobJointSpec, JointDesign
 from designer.synthesis.dob.margins import dob_sensitivity
 from designer.synthesis.dob.pd import LoopSpec, check_loop
@@ -193,7 +194,8 @@ def deploy_dob(plant: PlantModel, replica: DobDesign, joint_spec: DobJointSpec, 
     t2 = time.perf_counter()
     cert = certify_design(d, cases, k0, ts, dense)
     s_peaks = sdob_peaks_db(d, cases, k0, ts, dense)
-    reach = (cutoff_reachable(problem, dob_spec.target_cutoff_hz)
+    reach = (cutoff_reachable(problem, dob_spec.target_cutoff_hz, s_max_db=dob_spec.sensitivity_peak_max_db,
+                              max_leaves=spec.reach_max_leaves)
              if dob_spec.target_cutoff_hz is not None and d.q_cutoff_hz < dob_spec.target_cutoff_hz else None)
     roles = dob_constraint_roles(d, problem.full_grid, cases, k0, ts, dense, dob_spec.margin,
                                  dob_spec.sensitivity_peak_max_db, dob_spec.sensitivity_guard_db)

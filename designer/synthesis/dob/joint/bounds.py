@@ -63,6 +63,16 @@ class StructureBounds:
         # envelopes depend on the frequency only: one per distinct frequency of the pooled grid
         self._uth, self._uinv = np.unique(self.grid.theta, return_inverse=True)
 
+    @property
+    def unique_theta(self) -> np.ndarray:
+        """The distinct digital frequencies of the bound grid [rad/sample] (the envelopes' frequencies)."""
+        return self._uth
+
+    @property
+    def unique_index(self) -> np.ndarray:
+        """Each bound-grid point's index into :attr:`unique_theta`."""
+        return self._uinv
+
     def lag_lower_bound(self, modes: Sequence[int], cap: float | None = None) -> float:
         """Smallest phase lag of ``G_s`` at the phase reference over the box [deg] (module doc).
 

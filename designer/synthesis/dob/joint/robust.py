@@ -29,9 +29,10 @@ known: the best design, and an upper bound of ``J`` over everything not
 pruned (each structure's optimum is local: the bound of an optimised
 structure stays on record).
 
-:func:`cutoff_reachable` answers a second question with the same bounds: can
-any design of any structure reach a given cutoff under both limits? Each
-structure is either proved unable (and by which limit) or left open.
+:func:`~designer.synthesis.dob.joint.reach.cutoff_reachable` (re-exported
+here) answers a second question by branch and bound in each structure's
+continuous parameters (:mod:`~designer.synthesis.dob.joint.refute`): can any
+design of any structure reach a given cutoff under both limits?
 """
 
 from __future__ import annotations
@@ -39,7 +40,6 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from itertools import combinations
 
 import numpy as np
 
@@ -48,6 +48,8 @@ from designer.synthesis.dob.joint.evaluate import design_grid, subset_grid
 from designer.synthesis.dob.joint.evaluator import StructureEvaluator
 from designer.synthesis.dob.joint.local import coordinate_search
 from designer.synthesis.dob.joint.nlp import F_REF_HZ
+from designer.synthesis.dob.joint.reach import Reachability, cutoff_reachable
+from designer.synthesis.dob.joint.refute import structure_items
 from designer.synthesis.dob.joint.search import StructureProblem
 from designer.synthesis.dob.joint.spec import (DobJointSpec, JointDesign, Structure, StructureCounts, StructureRecord,
                                                candidate_modes)
@@ -106,35 +108,6 @@ class RobustOptimum(StructureCounts):
         return all(r.status == "optimised" or r.bound <= inc + 1e-9 for r in self.records)
 
 
-@dataclass(frozen=True, kw_only=True)
-class Reachability:
-    """Whether any design reaches a cutoff under both limits (:func:`cutoff_reachable`).
-
-    Parameters
-    ----------
-    target_hz : float
-        The cutoff asked for [Hz] (equivalent cutoff).
-    by_small_gain, by_sdob : int
-        Structures proved unable to reach it by the small-gain bound alone,
-        and by the ``|S_DOB|`` proof.
-    open_structures : tuple of Structure
-        Structures not proved unable.
-    bound_hz : float
-        Largest cutoff bound over the structures proved unable (below ``target_hz``).
-    """
-
-    target_hz: float
-    by_small_gain: int
-    by_sdob: int
-    open_structures: tuple[Structure, ...]
-    bound_hz: float
-
-    @property
-    def proved_impossible(self) -> bool:
-        """No structure can reach the target."""
-        return not self.open_structures
-
-
 def joint_problem(plant: PlantModel, joint_spec: DobJointSpec, shaping_spec: ShapingSpec, s_dob_max_db: float,
                   cases: Sequence[tuple[str, object]] | None = None) -> StructureProblem:
     """The search of the deployed DOB: every case of the plant set on one pooled grid, both limits.
@@ -162,18 +135,6 @@ def joint_problem(plant: PlantModel, joint_spec: DobJointSpec, shaping_spec: Sha
                        joint_spec.deploy_grid_points, joint_spec.resonance_points)
     return StructureProblem(grid, cands, joint_spec, joint_spec.robust_tune_centre, joint_spec.robust_tune_zeta,
                             joint_spec.robust_working_points, x0, "deployed", 1, s_dob_max_db=s_dob_max_db)
-
-
-def _structures(problem: StructureProblem) -> list[tuple[float, float, Structure]]:
-    """Every structure with its small-gain bound ``(J_ub, f_c,ub, structure)``, in a fixed order."""
-    sp, n = problem.spec, len(problem.cands)
-    out = []
-    for k in range(min(sp.max_notches, n) + 1):
-        for modes in combinations(range(n), k):
-            jub, fub = problem.bounds.structure_bound(modes, sp.q_families, sp.delays)
-            out += [(float(jub[a, i]), float(fub[a, i]), Structure(modes, m, fam))
-                    for a, fam in enumerate(sp.q_families) for i, m in enumerate(sp.delays)]
-    return out
 
 
 def _stop_hz(problem: StructureProblem, st: Structure, objective: float) -> float:
@@ -244,7 +205,7 @@ def robust_optimum(problem: StructureProblem, max_optimised: int = 60, floor_hz:
         (:func:`_close`): then no structure stays open.
     """
     t0 = time.perf_counter()
-    items = _structures(problem)
+    items = structure_items(problem)
     j0 = _start_values(problem, items)
     order = sorted(range(len(items)), key=lambda i: (-j0[i], i))
     best, records, n_opt = None, [], 0
@@ -352,41 +313,3 @@ def _screen(problem: StructureProblem) -> StructureEvaluator:
     grid = subset_grid(ev.grid, problem.bounds.points(4), " (screening points)")
     return StructureEvaluator(grid, ev.cands, ev.spec, ev.tune_centre, ev.tune_zeta, ev.x_start, ev.label,
                               None if ev.sdob is None else ev.sdob.max_db)
-
-
-def cutoff_reachable(problem: StructureProblem, target_hz: float,
-                     structures: Sequence[tuple[float, float, Structure]] | None = None,
-                     splits: Sequence[int] = (1, 2)) -> Reachability:
-    """Prove, structure by structure, that no design reaches the equivalent cutoff ``target_hz`` (module doc).
-
-    Parameters
-    ----------
-    problem : StructureProblem
-        The search (its bounds and ``|S_DOB|`` limit).
-    target_hz : float
-        Equivalent cutoff [Hz].
-    structures : sequence of (J_ub, f_c,ub, Structure), optional
-        Structures with their small-gain bounds (default: all).
-    splits : sequence of int
-        Tightening levels tried in turn (log intervals of each notch's ``x`` range).
-    """
-    items = list(structures) if structures is not None else _structures(problem)
-    splits = tuple(splits)
-    n_sg = n_sd = 0
-    left, proved = [], [0.0]
-    for _, fub, st in items:
-        if fub < target_hz:
-            n_sg += 1
-            proved.append(fub)
-            continue
-        for s in splits if st.modes else splits[:1]:
-            _, f2 = problem.bounds.tightened(st, s, target_hz, fub)
-            if f2 <= target_hz * (1 + 1e-12):
-                break
-        if f2 <= target_hz * (1 + 1e-12):
-            n_sd += 1
-            proved.append(target_hz)
-        else:
-            left.append(st)
-    return Reachability(target_hz=float(target_hz), by_small_gain=n_sg, by_sdob=n_sd, open_structures=tuple(left),
-                        bound_hz=float(max(proved)))
