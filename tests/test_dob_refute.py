@@ -114,3 +114,22 @@ def test_reachability_of_the_small_problem(small):
     assert r.by_small_gain + r.by_sdob + len(r.open_structures) == 2 * 4
     assert all(b >= r.target_hz for b in r.open_bounds_hz)
     assert r.max_bound_hz >= r.target_hz * (1 - 1e-12)
+
+
+def test_reach_summary_and_words_name_the_bound_and_the_limit(small):
+    """``dob.deployed.reach.*`` and the report's sentence carry the proof's state (open structures, bound, limit)."""
+    from types import SimpleNamespace
+
+    from designer.report.sections.dob_deployed import _reach_summary, _reach_text
+
+    pr, _ = small
+    r = cutoff_reachable(pr, 2900.0, s_max_db=S_DB, max_leaves=5)
+    j = SimpleNamespace(reach=r, candidates=pr.cands, optimum=SimpleNamespace(margin=pr.spec.margin),
+                        design=SimpleNamespace(q_cutoff_hz=2000.0))
+    s = _reach_summary(j)
+    assert s["target_hz"] == 2900.0 and s["open"] == len(r.open_structures)
+    assert s["proved_impossible"] == r.proved_impossible and s["binding"] in ("small-gain", "S_DOB")
+    assert s["bound_hz"] == r.max_bound_hz and s["leaves"] == r.leaves
+    text = _reach_text(j)
+    assert "Target cutoff 2900 Hz" in text
+    assert ("not proved out of reach" in text) == (not r.proved_impossible)

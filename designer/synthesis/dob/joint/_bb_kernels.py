@@ -58,28 +58,30 @@ def _centre_range(cth, sth, wt0, z, x, cl, ch, n, lm, ph):  # pragma: no cover
         g = _notch(cth, sth, wt0 * c, z, x)
         lm[i] = math.log(abs(g))
         ph[i] = math.atan2(g.imag, g.real)
-    out = np.empty(4)
-    for arr, slot in ((lm, 0), (ph, 2)):
-        j_lo, j_hi = 0, 0
-        for i in range(1, n):
-            if arr[i] < arr[j_lo]:
-                j_lo = i
-            if arr[i] > arr[j_hi]:
-                j_hi = i
-        w_lo, w_hi = 0.0, 0.0
-        for j, sgn in ((j_lo, 0), (j_hi, 1)):
-            w = 0.0
-            if j > 0:
-                w = max(w, abs(arr[j] - arr[j - 1]))
-            if j < n - 1:
-                w = max(w, abs(arr[j] - arr[j + 1]))
-            if sgn == 0:
-                w_lo = w
-            else:
-                w_hi = w
-        out[slot] = arr[j_lo] - w_lo
-        out[slot + 1] = arr[j_hi] + w_hi
-    return out
+    m_lo, m_hi = _widened(lm, n)
+    p_lo, p_hi = _widened(ph, n)
+    return m_lo, m_hi, p_lo, p_hi
+
+
+@njit(cache=True, nogil=True)
+def _widened(arr, n):
+    """Smallest and largest of ``arr[:n]``, each widened by the larger change to its neighbouring samples."""
+    j_lo, j_hi = 0, 0
+    for i in range(1, n):
+        if arr[i] < arr[j_lo]:
+            j_lo = i
+        if arr[i] > arr[j_hi]:
+            j_hi = i
+    w_lo, w_hi = 0.0, 0.0
+    if j_lo > 0:
+        w_lo = abs(arr[j_lo] - arr[j_lo - 1])
+    if j_lo < n - 1:
+        w_lo = max(w_lo, abs(arr[j_lo] - arr[j_lo + 1]))
+    if j_hi > 0:
+        w_hi = abs(arr[j_hi] - arr[j_hi - 1])
+    if j_hi < n - 1:
+        w_hi = max(w_hi, abs(arr[j_hi] - arr[j_hi + 1]))
+    return arr[j_lo] - w_lo, arr[j_hi] + w_hi
 
 
 @njit(cache=True, nogil=True)
@@ -107,8 +109,9 @@ def _lattice_extremes(v, ok, sgn):  # pragma: no cover
 def notch_envelope(theta, f_mode, ts, zl, zh, xl, xh, cl, ch, n_max):  # pragma: no cover
     """``(mag_lo, mag_hi, ph_lo, ph_hi)`` of one notch over a sub-box at every ``theta`` (module doc).
 
-    ``zeta`` and ``x`` are sampled on log lattices (steps of at most 25 %, the ends included), the centre
-    per lattice point as in :func:`_centre_range`; each extreme is widened by the change to its lattice
+    ``zeta`` and ``x`` are sampled on log lattices (at most 5 samples, steps of 35 % where that suffices,
+    the ends included), the centre per lattice point with a relative step of a quarter of ``distance + zeta_j``
+    (:func:`_centre_range`); each extreme is widened by the change to its lattice
     neighbours. An empty sub-box (``xh < zl``) gives ``mag_lo = inf`` everywhere (its caller refutes it).
     """
     nt = theta.size
@@ -117,8 +120,8 @@ def notch_envelope(theta, f_mode, ts, zl, zh, xl, xh, cl, ch, n_max):  # pragma:
     if xh < zl:
         mlo[:], mhi[:], plo[:], phi[:] = np.inf, np.inf, 0.0, 0.0
         return mlo, mhi, plo, phi
-    nz = 1 if zh <= zl * (1.0 + 1e-12) else int(min(9.0, max(2.0, math.ceil(math.log(zh / zl) / 0.22) + 1.0)))
-    nx = 1 if xh <= xl * (1.0 + 1e-12) else int(min(9.0, max(2.0, math.ceil(math.log(xh / xl) / 0.22) + 1.0)))
+    nz = 1 if zh <= zl * (1.0 + 1e-12) else int(min(5.0, max(2.0, math.ceil(math.log(zh / zl) / 0.3) + 1.0)))
+    nx = 1 if xh <= xl * (1.0 + 1e-12) else int(min(5.0, max(2.0, math.ceil(math.log(xh / xl) / 0.3) + 1.0)))
     ok = np.zeros((nz, nx), np.bool_)
     for j in range(nz):
         for k in range(nx):
@@ -136,16 +139,16 @@ def notch_envelope(theta, f_mode, ts, zl, zh, xl, xh, cl, ch, n_max):  # pragma:
             d = (fr - ch) / ch
         else:
             d = 0.0
-        n = 1
-        if ch > cl * (1.0 + 1e-12):
-            n = int(min(n_max, max(3.0, math.ceil((ch - cl) / (0.25 * (d + zl))) + 1.0)))
         cth, sth = math.cos(th), math.sin(th)
         for j in range(nz):
+            n = 1  # the dip of this row is zeta_j wide
+            if ch > cl * (1.0 + 1e-12):
+                n = int(min(n_max, max(3.0, math.ceil((ch - cl) / (0.25 * (d + _axis(zl, zh, j, nz)))) + 1.0)))
             for k in range(nx):
                 if ok[j, k]:
-                    r = _centre_range(cth, sth, wt0, _axis(zl, zh, j, nz), _axis(xl, xh, k, nx), cl, ch, n, lm, ph)
-                    for m in range(4):
-                        vals[m, j, k] = r[m]
+                    r0, r1, r2, r3 = _centre_range(cth, sth, wt0, _axis(zl, zh, j, nz), _axis(xl, xh, k, nx), cl,
+                                                   ch, n, lm, ph)
+                    vals[0, j, k], vals[1, j, k], vals[2, j, k], vals[3, j, k] = r0, r1, r2, r3
         a = _lattice_extremes(vals[0], ok, -1.0)
         b = _lattice_extremes(vals[1], ok, 1.0)
         p = _lattice_extremes(vals[2], ok, -1.0)
@@ -230,7 +233,9 @@ def leaf_top(wn, mt, r_abs, r_arg, uidx, e_mlo, e_mhi, e_plo, e_phi, num, den, u
                 found = i
                 break
         if found < 0 and s > 0.0:
-            for i in range(n):
+            for i in range(n):  # the recent witnesses, then every 4th point (a subset keeps the proof valid)
+                if i >= 64 and i % 4:
+                    continue
                 if _sdob_proof(order[i], fa, fb, wn, mt, lo, hi, plo, phi, num, den, u_peak, g_peak, s):
                     found = i
                     used_sdob = True

@@ -16,19 +16,22 @@ over ``[f_t, f_top]`` is at an end: no monotonicity in the cutoff is needed,
 and none holds, ``|Q|`` falls back to 1 above its peak) or, interval by
 interval of the cutoff, by the small gain or the ``|S_DOB|`` proof
 (:func:`~designer.synthesis.dob.joint._bb_kernels.leaf_top`). A sub-box
-not refuted is split in two, depth first: the notch with the widest envelope
+not refuted is split in two: the notch with the widest envelope
 at the point nearest to the small-gain limit, along the parameter whose
 halves narrow that envelope most on average (``x`` and ``zeta`` in log, the centre
 linearly); the halves start their scan at the parent's highest interval not
 refuted (a valid bound: each half is inside the parent). Within a budget of
 leaves the structure is refuted or stays open with its sub-box and bound on
-record. Dropping grid points keeps every proof valid (they are a subset of
+record. Best first: the open sub-box of the highest bound is split next, so
+the structure's bound (the highest over its open sub-boxes) falls as the
+budget is spent. Dropping grid points keeps every proof valid (they are a subset of
 the points every certificate checks), and a sub-box with ``x < zeta``
 everywhere holds no design.
 """
 
 from __future__ import annotations
 
+import heapq
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from itertools import combinations
@@ -285,30 +288,37 @@ class BoxRefuter:
         f_t, top = target_hz / kappa, top_hz / kappa
         root = self.root_box(st.modes) if box is None else np.array(box, float)
         pts = self.points(st, root)
-        stack = [(root, top)]
-        n_leaf = n_sg = n_sd = 0
-        kept = []
-        while stack:
-            b, f_top = stack.pop()
+        heap: list[tuple[float, int, np.ndarray]] = []
+        count = {"leaves": 0, "seq": 0, 1: 0, 2: 0}
+        kept: list[np.ndarray] = []
+
+        def visit(b: np.ndarray, f_top: float) -> None:
             if any(r[0, 1] < r[1, 0] for r in b):  # x < zeta everywhere: no design
-                continue
+                return
             f, kind, k = (0.0, 1, 0) if f_top <= f_t else self.evaluate(st, b, f_top, f_t, pts)
-            n_leaf += 1
+            count["leaves"] += 1
             if f <= 0.0:
-                n_sg += kind == 1
-                n_sd += kind == 2
+                count[kind] += 1
                 if keep_leaves:
                     kept.append(b)
-                continue
-            halves = self.split(st, b, int(pts[4][k])) if st.modes and n_leaf < max_leaves else None
+                return
+            count["seq"] += 1
+            heapq.heappush(heap, (-f, count["seq"], b, int(pts[4][k])))
+
+        visit(root, top)
+        while heap and count["leaves"] < max_leaves:
+            f, _, b, u = heapq.heappop(heap)
+            halves = self.split(st, b, u) if st.modes else None
             if halves is None:
-                tops = [f] + [t for _, t in stack]
-                return Refutation(structure=st, target_hz=float(target_hz), refuted=False, leaves=n_leaf,
-                                  by_small_gain=n_sg, by_sdob=n_sd, bound_hz=float(kappa * max(tops)), open_box=b,
-                                  refuted_boxes=tuple(kept))
-            stack += [(halves[1], f), (halves[0], f)]
-        return Refutation(structure=st, target_hz=float(target_hz), refuted=True, leaves=n_leaf, by_small_gain=n_sg,
-                          by_sdob=n_sd, bound_hz=float(target_hz), refuted_boxes=tuple(kept))
+                heapq.heappush(heap, (f, 0, b, u))
+                break
+            for h in halves:
+                visit(h, -f)
+        done = dict(structure=st, target_hz=float(target_hz), leaves=count["leaves"], by_small_gain=count[1],
+                    by_sdob=count[2], refuted_boxes=tuple(kept))
+        if not heap:
+            return Refutation(refuted=True, bound_hz=float(target_hz), **done)
+        return Refutation(refuted=False, bound_hz=float(-kappa * heap[0][0]), open_box=heap[0][2], **done)
 
 
 def structure_items(problem: StructureProblem) -> list[tuple[float, float, Structure]]:
