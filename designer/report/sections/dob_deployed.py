@@ -304,7 +304,8 @@ def deployed_summary(d: DobDesign) -> dict:
                                      "cutoff_bound_hz": r.cutoff_bound_hz}
                                     for r in sorted((r for r in opt.records if r.status == "open"),
                                                     key=lambda r: -r.bound)]},
-            "reach": _reach_summary(j), "pd_crossover_hz": j.pd.crossover_hz, "stable_cases": j.loop.n_stable, "total_cases": j.loop.n_total,
+            "reach": _reach_summary(j),
+            "pd_crossover_hz": j.pd.crossover_hz, "stable_cases": j.loop.n_stable, "total_cases": j.loop.n_total,
             "constraints": [_role_dict(r) for r in j.roles],
             "binding_constraint": (None if binding_role(j.roles) is None else
                                    _role_dict(binding_role(j.roles))),

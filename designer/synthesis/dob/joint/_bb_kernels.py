@@ -18,8 +18,10 @@
   point), whether any cutoff in ``[f_stop, f_top]`` can meet both limits:
   first the small-gain proof over the whole range at once (``|Q|^2`` is
   unimodal in ``u``, so its minimum over a cutoff range is at an end), then
-  the interval scan of :func:`designer.synthesis.dob.joint._kernels.box_top`
-  with the ``|S_DOB|`` proof.
+  the intervals of a geometric ladder of cutoffs from the top down, as in
+  :func:`designer.synthesis.dob.joint._kernels.box_top`, with the
+  ``|S_DOB|`` proof; ``|Q|`` at the ladder's cutoffs is tabulated once per
+  structure.
 """
 
 from __future__ import annotations
@@ -188,25 +190,22 @@ def _sdob_proof(k, fa, fb, wn, mt, lo, hi, plo, phi, num, den, u_peak, g_peak, s
 
 
 @njit(cache=True, nogil=True)
-def _qmin(num, den, wnk, fa, fb):
-    """Smallest ``|Q|`` over the tau-cutoffs ``[fa, fb]`` at one point (unimodal ``|Q|^2``: an end)."""
-    return min(abs(_q(num, den, wnk / fb)), abs(_q(num, den, wnk / fa)))
-
-
-@njit(cache=True, nogil=True)
-def leaf_top(wn, mt, r_abs, r_arg, uidx, e_mlo, e_mhi, e_plo, e_phi, num, den, u_peak, g_peak, b, s, f_top, f_stop,
-             log_rho, order):  # pragma: no cover
-    """Whether a sub-box can meet both limits at a tau-cutoff in ``[f_stop, f_top]`` (module doc).
+def leaf_top(wn, mt, r_abs, r_arg, uidx, e_mlo, e_mhi, e_plo, e_phi, num, den, u_peak, g_peak, b, s, ladder, qtab,
+             j_top, order):  # pragma: no cover
+    """Whether a sub-box can meet both limits at a tau-cutoff in ``[ladder[0], ladder[j_top]]`` (module doc).
 
     ``r_abs``, ``r_arg``: ``|R|`` and ``arg R + m theta`` per point; ``e_*``
     (notches x unique frequencies) the notch envelopes, ``uidx`` each point's
-    frequency. Returns ``(f_ub, kind, k)``: ``f_ub = 0`` if refuted, ``kind`` 1
-    (small gain over the whole range) or 2 (the interval scan, ``|S_DOB|``
-    proofs used), ``k`` the witness; else ``f_ub`` the top of the highest
-    interval not refuted and ``k`` its point nearest to the small-gain limit.
+    frequency; ``qtab[j, k] = |Q|`` at the point ``k`` for the cutoff
+    ``ladder[j]`` (a geometric ladder from the target). Returns
+    ``(j, kind, k)``: ``j = -1`` if refuted, ``kind`` 1 (small gain alone) or
+    2 (``|S_DOB|`` proofs used), ``k`` the witness; else ``ladder[j]`` is the
+    top of the highest interval not refuted and ``k`` its point nearest to
+    the small-gain limit.
     """
     n = wn.size
     lo, hi, plo, phi = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    near = np.empty(n)
     for k in range(n):
         u = uidx[k]
         a, c, p, q = r_abs[k], r_abs[k], r_arg[k], r_arg[k]
@@ -216,41 +215,39 @@ def leaf_top(wn, mt, r_abs, r_arg, uidx, e_mlo, e_mhi, e_plo, e_phi, num, den, u
             p += e_plo[i, u]
             q += e_phi[i, u]
         lo[k], hi[k], plo[k], phi[k] = a, c, p, q
+        near[k] = _near(a, c, p, q)
     bb = b * (1.0 + 1e-9)
-    for i in range(n):
+    for i in range(n):  # the whole range at once: min |Q| over it is at an end
         k = order[i]
-        if _qmin(num, den, wn[k], f_stop, f_top) * _near(lo[k], hi[k], plo[k], phi[k]) > bb:
-            return 0.0, 1, k
-    rho = math.exp(log_rho)
-    fb = f_top
+        if min(qtab[0, k], qtab[j_top, k]) * near[k] > bb:
+            return -1, 1, k
     used_sdob = False
-    while fb > f_stop:
-        fa = max(fb / rho, f_stop)
+    for j in range(j_top, 0, -1):
         found = -1
-        for i in range(n):  # the small gain first (cheap), then the |S_DOB| proof
+        for i in range(n):  # the small gain first (table look-ups), then the |S_DOB| proof
             k = order[i]
-            if _qmin(num, den, wn[k], fa, fb) * _near(lo[k], hi[k], plo[k], phi[k]) > bb:
+            if min(qtab[j - 1, k], qtab[j, k]) * near[k] > bb:
                 found = i
                 break
         if found < 0 and s > 0.0:
             for i in range(n):  # the recent witnesses, then every 4th point (a subset keeps the proof valid)
                 if i >= 64 and i % 4:
                     continue
-                if _sdob_proof(order[i], fa, fb, wn, mt, lo, hi, plo, phi, num, den, u_peak, g_peak, s):
+                if _sdob_proof(order[i], ladder[j - 1], ladder[j], wn, mt, lo, hi, plo, phi, num, den, u_peak,
+                               g_peak, s):
                     found = i
                     used_sdob = True
                     break
         if found < 0:
             best, kb = -1.0, 0
             for k in range(n):
-                r = _qmin(num, den, wn[k], fa, fb) * _near(lo[k], hi[k], plo[k], phi[k])
+                r = min(qtab[j - 1, k], qtab[j, k]) * near[k]
                 if r > best:
                     best, kb = r, k
-            return fb, 0, kb
+            return j, 0, kb
         if found > 0:  # move the witness to the front
             k = order[found]
             for i in range(found, 0, -1):
                 order[i] = order[i - 1]
             order[0] = k
-        fb = fa
-    return 0.0, 2 if used_sdob else 1, order[0]
+    return -1, 2 if used_sdob else 1, order[0]

@@ -76,7 +76,7 @@ class Reachability:
 
     @property
     def binding(self) -> str:
-        """The limit that refutes the sub-boxes: ``"S_DOB"`` if any refutation needed its proof, else ``"small-gain"``."""
+        """The limit refuting the sub-boxes: ``"S_DOB"`` if any refutation needed its proof, else ``"small-gain"``."""
         return "S_DOB" if self.by_sdob or any(r.by_sdob for r in self.refutations) else "small-gain"
 
 

@@ -16,16 +16,16 @@ over ``[f_t, f_top]`` is at an end: no monotonicity in the cutoff is needed,
 and none holds, ``|Q|`` falls back to 1 above its peak) or, interval by
 interval of the cutoff, by the small gain or the ``|S_DOB|`` proof
 (:func:`~designer.synthesis.dob.joint._bb_kernels.leaf_top`). A sub-box
-not refuted is split in two: the notch with the widest envelope
-at the point nearest to the small-gain limit, along the parameter whose
-halves narrow that envelope most on average (``x`` and ``zeta`` in log, the centre
+not refuted is split in two: the notch with the widest envelope at the
+point nearest to the small-gain limit, along the parameter whose halves
+narrow that envelope most on average (``x`` and ``zeta`` in log, the centre
 linearly); the halves start their scan at the parent's highest interval not
-refuted (a valid bound: each half is inside the parent). Within a budget of
-leaves the structure is refuted or stays open with its sub-box and bound on
-record. Best first: the open sub-box of the highest bound is split next, so
-the structure's bound (the highest over its open sub-boxes) falls as the
-budget is spent. Dropping grid points keeps every proof valid (they are a subset of
-the points every certificate checks), and a sub-box with ``x < zeta``
+refuted (a valid bound: each half is inside the parent). Best first: the
+open sub-box of the highest bound is split next, so the structure's bound
+(the highest over its open sub-boxes) falls as the budget of leaves is
+spent; when it is spent the structure stays open with its sub-box and bound
+on record. Dropping grid points keeps every proof valid (they are a subset
+of the points every certificate checks), and a sub-box with ``x < zeta``
 everywhere holds no design.
 """
 
@@ -47,7 +47,7 @@ from designer.synthesis.dob.joint.spec import Structure
 
 __all__ = ["Refutation", "BoxRefuter", "structure_items"]
 
-_N_CENTRE_MAX = 4096  # centre samples per corner and frequency, at most
+_N_CENTRE_MAX = 4096  # centre samples per (zeta, x) lattice point and frequency, at most
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -187,9 +187,28 @@ class BoxRefuter:
                 np.ascontiguousarray(self.r_arg[k] + st.delay * self.theta[k]), self.uidx[k],
                 np.arange(k.size, dtype=np.int64))
 
-    def evaluate(self, st: Structure, box: np.ndarray, f_top: float, f_stop: float, pts: tuple[np.ndarray, ...]
-                 ) -> tuple[float, int, int]:
-        """``(f_ub, kind, point)`` of a sub-box over the tau-cutoffs ``[f_stop, f_top]`` (``leaf_top``).
+    def ladder(self, st: Structure, pts: tuple[np.ndarray, ...], f_t: float, top: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Cutoffs ``f_t rho^j`` up to ``top`` or beyond, and ``|Q|`` at every point for each: ``(ladder, qtab)``.
+
+        Parameters
+        ----------
+        st : Structure
+            The structure (its family).
+        pts : tuple of numpy.ndarray
+            :meth:`points`.
+        f_t, top : float
+            Target and top tau-cutoffs [Hz].
+        """
+        fam = q_family(st.family)
+        n = max(1, int(np.ceil(np.log(top / f_t) / BOUND_LOG_RHO - 1e-9)))
+        lad = f_t * np.exp(BOUND_LOG_RHO * np.arange(n + 1))
+        q = np.sqrt(fam.mag2((pts[0][None, :] / lad[:, None]) ** 2))
+        return lad, np.ascontiguousarray(q)
+
+    def evaluate(self, st: Structure, box: np.ndarray, j_top: int, pts: tuple[np.ndarray, ...],
+                 lad: tuple[np.ndarray, np.ndarray]) -> tuple[int, int, int]:
+        """``(j, kind, point)`` of a sub-box over the ladder's cutoffs up to ``j_top`` (``leaf_top``).
 
         Parameters
         ----------
@@ -197,10 +216,12 @@ class BoxRefuter:
             The structure.
         box : numpy.ndarray, shape (notches, 3, 2)
             The sub-box.
-        f_top, f_stop : float
-            Tau-cutoff range [Hz].
+        j_top : int
+            Index of the top cutoff in the ladder.
         pts : tuple of numpy.ndarray
             :meth:`points` (``point`` indexes them).
+        lad : (numpy.ndarray, numpy.ndarray)
+            :meth:`ladder`.
         """
         from designer.synthesis.dob.joint import _bb_kernels as bk
 
@@ -209,9 +230,9 @@ class BoxRefuter:
         env = [self.envelope(i, box[n]) for n, i in enumerate(st.modes)]
         nu = self.uth.size
         e = [np.ascontiguousarray(np.stack([v[j] for v in env])) if env else np.zeros((0, nu)) for j in range(4)]
-        f, kind, k = bk.leaf_top(*pts[:5], *e, num, den, fam.u_peak, fam.g_peak, float(self.ev.bound), self.s,
-                                 float(f_top), float(f_stop), BOUND_LOG_RHO, pts[5])
-        return float(f), int(kind), int(k)
+        j, kind, k = bk.leaf_top(*pts[:5], *e, num, den, fam.u_peak, fam.g_peak, float(self.ev.bound), self.s,
+                                 lad[0], lad[1], int(j_top), pts[5])
+        return int(j), int(kind), int(k)
 
     def _width(self, i: int, row: np.ndarray, u: int) -> float:
         """``ln(mag_hi / mag_lo) + (ph_hi - ph_lo)`` of candidate ``i`` over ``row`` at the frequency ``u``."""
@@ -288,37 +309,38 @@ class BoxRefuter:
         f_t, top = target_hz / kappa, top_hz / kappa
         root = self.root_box(st.modes) if box is None else np.array(box, float)
         pts = self.points(st, root)
-        heap: list[tuple[float, int, np.ndarray]] = []
+        lad = self.ladder(st, pts, f_t, top)
+        heap: list[tuple[int, int, np.ndarray, int]] = []  # (-ladder index, order, sub-box, frequency to split at)
         count = {"leaves": 0, "seq": 0, 1: 0, 2: 0}
         kept: list[np.ndarray] = []
 
-        def visit(b: np.ndarray, f_top: float) -> None:
+        def visit(b: np.ndarray, j_top: int) -> None:
             if any(r[0, 1] < r[1, 0] for r in b):  # x < zeta everywhere: no design
                 return
-            f, kind, k = (0.0, 1, 0) if f_top <= f_t else self.evaluate(st, b, f_top, f_t, pts)
+            j, kind, k = self.evaluate(st, b, j_top, pts, lad)
             count["leaves"] += 1
-            if f <= 0.0:
+            if j < 0:
                 count[kind] += 1
                 if keep_leaves:
                     kept.append(b)
                 return
             count["seq"] += 1
-            heapq.heappush(heap, (-f, count["seq"], b, int(pts[4][k])))
+            heapq.heappush(heap, (-j, count["seq"], b, int(pts[4][k])))
 
-        visit(root, top)
+        visit(root, lad[0].size - 1)
         while heap and count["leaves"] < max_leaves:
-            f, _, b, u = heapq.heappop(heap)
+            j, _, b, u = heapq.heappop(heap)
             halves = self.split(st, b, u) if st.modes else None
             if halves is None:
-                heapq.heappush(heap, (f, 0, b, u))
+                heapq.heappush(heap, (j, 0, b, u))
                 break
             for h in halves:
-                visit(h, -f)
+                visit(h, -j)
         done = dict(structure=st, target_hz=float(target_hz), leaves=count["leaves"], by_small_gain=count[1],
                     by_sdob=count[2], refuted_boxes=tuple(kept))
         if not heap:
             return Refutation(refuted=True, bound_hz=float(target_hz), **done)
-        return Refutation(refuted=False, bound_hz=float(-kappa * heap[0][0]), open_box=heap[0][2], **done)
+        return Refutation(refuted=False, bound_hz=float(kappa * lad[0][-heap[0][0]]), open_box=heap[0][2], **done)
 
 
 def structure_items(problem: StructureProblem) -> list[tuple[float, float, Structure]]:
