@@ -326,3 +326,30 @@ def test_summary_keys_of_the_deployed_loop(main_dob):
     rep = s["loop"]["replica"]
     assert rep["stable_cases"] == d.loop_shaped.n_stable < 30
     assert {r["case_id"] for r in s["dob"]["replica"]["unstable"]} == {c.case_id for c in d.loop_shaped.unstable}
+
+
+def test_box_around_the_deployed_design_is_not_refuted_at_its_cutoff(main_dob):
+    """The branch and bound never refutes a box holding the deployed design at the deployed cutoff."""
+    from designer.synthesis.dob.joint.refute import BoxRefuter
+    from designer.synthesis.dob.joint.robust import joint_problem
+
+    prob = load_problem(ROOT / "problems" / "nss_spiral.toml")
+    d = main_dob.outputs["dob"].data
+    plant, dspec = main_dob.outputs["plant"].data, prob.section("dob")
+    spec = dataclasses.replace(prob.section("dob_joint"), margin=dspec.margin)
+    pr = joint_problem(plant, spec, prob.section("shaping"),
+                       dspec.sensitivity_peak_max_db - dspec.sensitivity_guard_db, d.cases)
+    des = d.joint.design
+    st = des.structure
+    ref = BoxRefuter(pr.bounds, dspec.sensitivity_peak_max_db)
+    root = ref.root_box(st.modes)
+    box = root.copy()
+    for n, (i, notch) in enumerate(zip(st.modes, des.notches)):
+        c = notch.f_hz / pr.ev.f_mode[i]
+        box[n] = [[notch.x / 1.001, notch.x * 1.001], [notch.zeta / 1.001, notch.zeta * 1.001],
+                  [c - 1e-4, c + 1e-4]]
+    box = np.clip(box, root[:, :, :1], root[:, :, 1:])
+    fub = float(pr.bounds.structure_bound(st.modes, [st.family], [st.delay])[1][0, 0])
+    for b in (box, root):
+        r = ref.refute(st, des.q_cutoff_hz * (1 - 1e-6), fub, max_leaves=40, box=b)
+        assert not r.refuted and r.bound_hz >= des.q_cutoff_hz * (1 - 1e-6)

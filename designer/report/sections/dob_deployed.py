@@ -86,8 +86,9 @@ def _reach_text(j: JointDeployment) -> str:
     if r is None:
         return ""
     head = (f" Target cutoff {r.target_hz:g} Hz (branch and bound in each structure's notch parameters, "
-            f"|Q Delta_bar| <= {1 - j.optimum.margin:g} and |S_DOB| <= {r.s_max_db:g} dB on every case, at most "
-            f"{r.max_leaves} sub-boxes per structure, {r.leaves} evaluated): ")
+            f"|Q Delta_bar| <= {1 - j.optimum.margin:g} and |S_DOB| <= {r.s_max_db:g} dB on every case; "
+            f"{r.max_leaves} sub-boxes per structure pooled over the structures and spent on the highest bound "
+            f"first, {r.leaves} evaluated): ")
     if r.proved_impossible:
         return head + (f"proved out of reach for every structure ({r.by_small_gain} by the small-gain bound alone, "
                        f"{r.by_sdob} with the |S_DOB| proof); the sub-boxes are refuted by the {r.binding} limit, "

@@ -4,7 +4,9 @@
 of the search with its small-gain bound over its whole box: a bound below the
 target excludes it at once; every other one goes to the branch and bound in
 its continuous parameters (:meth:`~designer.synthesis.dob.joint.refute.BoxRefuter.refute`),
-which proves within a budget of sub-boxes that no design of the box meets
+which proves within a budget of sub-boxes (pooled over the structures and
+spent best first across them, so that the largest bound falls first) that
+no design of the box meets
 both limits (``|Q Delta_bar| <= 1 - margin`` and ``|S_DOB| <= s_max`` on
 every plant at every point of the bound grid) at any cutoff at or above the
 target, or leaves it open with a valid bound of its cutoff. The limits of
@@ -46,7 +48,7 @@ class Reachability:
     leaves : int
         Sub-boxes evaluated over all structures.
     max_leaves : int
-        Budget of sub-boxes per structure.
+        Budget of sub-boxes per structure (pooled over the structures).
     s_max_db : float or None
         ``|S_DOB|`` limit of the proofs [dB].
     refutations : tuple of Refutation
@@ -96,27 +98,29 @@ def cutoff_reachable(problem: StructureProblem, target_hz: float,
     s_max_db : float, optional
         ``|S_DOB|`` limit of the proofs [dB] (default: the search's).
     max_leaves : int
-        Budget of sub-boxes per structure.
+        Budget of sub-boxes per structure, pooled: the structures share ``max_leaves`` times their number,
+        spent best first across them (the highest bound is split next).
     """
     items = list(structures) if structures is not None else structure_items(problem)
     sdob = problem.ev.sdob
     s_db = s_max_db if s_max_db is not None else (None if sdob is None else sdob.max_db)
     ref = BoxRefuter(problem.bounds, s_db)
     n_sg = n_sd = 0
-    left, bounds, proved, runs = [], [], [0.0], []
+    left, bounds, proved, jobs = [], [], [0.0], []
     for _, fub, st in items:
         if fub < target_hz:
             n_sg += 1
             proved.append(fub)
-            continue
-        r = ref.refute(st, target_hz, fub, max_leaves=max_leaves)
-        runs.append(r)
+        else:
+            jobs.append((st, fub))
+    runs = ref.refute_all(jobs, target_hz, max_leaves=max_leaves * max(len(jobs), 1)) if jobs else []
+    for r in runs:
         if r.refuted:
             n_sd += r.by_sdob > 0
             n_sg += r.by_sdob == 0
             proved.append(target_hz)
         else:
-            left.append(st)
+            left.append(r.structure)
             bounds.append(r.bound_hz)
     return Reachability(target_hz=float(target_hz), by_small_gain=n_sg, by_sdob=n_sd, open_structures=tuple(left),
                         bound_hz=float(max(proved)), open_bounds_hz=tuple(float(b) for b in bounds),

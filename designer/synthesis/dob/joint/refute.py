@@ -305,42 +305,77 @@ class BoxRefuter:
         box : numpy.ndarray, optional
             Start from this sub-box (default: the whole box).
         """
-        kappa = q_family(st.family).kappa
-        f_t, top = target_hz / kappa, top_hz / kappa
-        root = self.root_box(st.modes) if box is None else np.array(box, float)
-        pts = self.points(st, root)
-        lad = self.ladder(st, pts, f_t, top)
-        heap: list[tuple[int, int, np.ndarray, int]] = []  # (-ladder index, order, sub-box, frequency to split at)
-        count = {"leaves": 0, "seq": 0, 1: 0, 2: 0}
-        kept: list[np.ndarray] = []
+        return self.refute_all([(st, top_hz)], target_hz, max_leaves, keep_leaves, box)[0]
 
-        def visit(b: np.ndarray, j_top: int) -> None:
-            if any(r[0, 1] < r[1, 0] for r in b):  # x < zeta everywhere: no design
+    def refute_all(self, jobs: Sequence[tuple[Structure, float]], target_hz: float, max_leaves: int,
+                   keep_leaves: bool = False, box: np.ndarray | None = None) -> list[Refutation]:
+        """:meth:`refute` for several structures at once, best first across them within one budget of leaves.
+
+        The open sub-box of the highest equivalent-cutoff bound over all the structures is split next, so the
+        largest bound of the set falls as fast as the budget allows.
+
+        Parameters
+        ----------
+        jobs : sequence of (Structure, float)
+            Each structure with a valid upper bound of its equivalent cutoff [Hz].
+        target_hz : float
+            Equivalent cutoff [Hz].
+        max_leaves : int
+            Budget of sub-boxes over all the structures (each root counts one).
+        keep_leaves : bool
+            Keep the refuted sub-boxes.
+        box : numpy.ndarray, optional
+            Start every structure from this sub-box (default: its whole box).
+        """
+        heap: list[tuple[float, int, int, int, np.ndarray, int]] = []  # (-bound, order, job, j, sub-box, freq)
+        runs = []
+        for n, (st, top_hz) in enumerate(jobs):
+            kappa = q_family(st.family).kappa
+            root = self.root_box(st.modes) if box is None else np.array(box, float)
+            pts = self.points(st, root)
+            runs.append({"st": st, "kappa": kappa, "pts": pts, "lad": self.ladder(st, pts, target_hz / kappa,
+                                                                                  top_hz / kappa),
+                         "leaves": 0, 1: 0, 2: 0, "kept": [], "root": root})
+        seq = [0]
+
+        def visit(n: int, b: np.ndarray, j_top: int) -> None:
+            r = runs[n]
+            if any(row[0, 1] < row[1, 0] for row in b):  # x < zeta everywhere: no design
                 return
-            j, kind, k = self.evaluate(st, b, j_top, pts, lad)
-            count["leaves"] += 1
+            j, kind, k = self.evaluate(r["st"], b, j_top, r["pts"], r["lad"])
+            r["leaves"] += 1
             if j < 0:
-                count[kind] += 1
+                r[kind] += 1
                 if keep_leaves:
-                    kept.append(b)
+                    r["kept"].append(b)
                 return
-            count["seq"] += 1
-            heapq.heappush(heap, (-j, count["seq"], b, int(pts[4][k])))
+            seq[0] += 1
+            heapq.heappush(heap, (-r["kappa"] * r["lad"][0][j], seq[0], n, j, b, int(r["pts"][4][k])))
 
-        visit(root, lad[0].size - 1)
-        while heap and count["leaves"] < max_leaves:
-            j, _, b, u = heapq.heappop(heap)
-            halves = self.split(st, b, u) if st.modes else None
+        for n, r in enumerate(runs):
+            visit(n, r["root"], r["lad"][0].size - 1)
+        parked = []  # sub-boxes that cannot be split (a point of the box): open with their bound
+        while heap and sum(r["leaves"] for r in runs) < max_leaves:
+            item = heapq.heappop(heap)
+            n, j, b, u = item[2:]
+            halves = self.split(runs[n]["st"], b, u) if runs[n]["st"].modes else None
             if halves is None:
-                heapq.heappush(heap, (j, 0, b, u))
-                break
+                parked.append(item)
+                continue
             for h in halves:
-                visit(h, -j)
-        done = dict(structure=st, target_hz=float(target_hz), leaves=count["leaves"], by_small_gain=count[1],
-                    by_sdob=count[2], refuted_boxes=tuple(kept))
-        if not heap:
+                visit(n, h, j)
+        return [self._result(n, r, heap + parked, target_hz) for n, r in enumerate(runs)]
+
+    @staticmethod
+    def _result(n: int, r: dict, heap: list, target_hz: float) -> Refutation:
+        """The :class:`Refutation` of job ``n`` from its counts and the open sub-boxes left in ``heap``."""
+        mine = [it for it in heap if it[2] == n]
+        done = dict(structure=r["st"], target_hz=float(target_hz), leaves=r["leaves"], by_small_gain=r[1],
+                    by_sdob=r[2], refuted_boxes=tuple(r["kept"]))
+        if not mine:
             return Refutation(refuted=True, bound_hz=float(target_hz), **done)
-        return Refutation(refuted=False, bound_hz=float(kappa * lad[0][-heap[0][0]]), open_box=heap[0][2], **done)
+        top = min(mine)
+        return Refutation(refuted=False, bound_hz=float(-top[0]), open_box=top[4], **done)
 
 
 def structure_items(problem: StructureProblem) -> list[tuple[float, float, Structure]]:

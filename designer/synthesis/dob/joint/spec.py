@@ -117,10 +117,11 @@ class DobJointSpec:
     deploy_close: bool = param(False, doc="deployed DOB: after the budget, optimise every structure still open "
                                           "(coordinate search on the screening points, value on the whole grid): "
                                           "every structure is then optimised or pruned by its bound")
-    reach_max_leaves: int = param(200, doc="deployed DOB with [dob] target_cutoff_hz: sub-boxes of each "
-                                           "structure's branch and bound in its notch parameters that proves the "
-                                           "target out of reach (a structure not refuted within them stays open "
-                                           "with its bound)", min=1, max=10_000_000)
+    reach_max_leaves: int = param(200, doc="deployed DOB with [dob] target_cutoff_hz: sub-boxes per structure "
+                                           "of the branch and bound in the notch parameters that proves the target "
+                                           "out of reach, pooled over the structures and spent on the highest bound "
+                                           "first (a structure not refuted within them stays open with its bound)",
+                                  min=1, max=10_000_000)
     study: bool = param(True, doc="run the single-spiral consequence study of the designs")
     study_cutoff_fractions: tuple[float, ...] = param((0.5, 0.75), doc="the joint designs are also studied with "
                                                                      "their Q cutoff scaled by these factors "
