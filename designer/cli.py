@@ -56,7 +56,6 @@ from designer.pipeline.runner import Verdict, default_out_dir, run_stages, write
 from designer.problem.fields import describe_fields, suggest_key  # noqa: E402
 from designer.problem.paths import unwritable_reason  # noqa: E402
 from designer.problem.spec import Problem  # noqa: E402
-from designer.report.figures import figure_dpi  # noqa: E402
 
 __all__ = ["main"]
 
@@ -228,8 +227,7 @@ def _run(args: argparse.Namespace, session: _Session) -> int:
     progress = Progress(quiet=args.quiet, plan=_stage_plan_s(problem))
     t0 = time.perf_counter()
     # campaign results stream beside the outputs (these are written atomically only at the end)
-    with execution(scheduler=args.scheduler, store_dir=store_dir, debug=args.debug, quiet_interrupt=True), \
-            figure_dpi(problem.section("report").dpi):
+    with execution(scheduler=args.scheduler, store_dir=store_dir, debug=args.debug, quiet_interrupt=True):
         result = run_stages(problem, progress)
     session.status = WriteStatus()
     out = write_outputs(result, target.path, target=target, status=session.status)

@@ -117,7 +117,7 @@ def test_line_styles_distinct_beyond_ten_colours():
 def test_figures_are_svg_and_png():
     fig, ax = figure()
     ax[0, 0].plot([0, 1], [0, 1])
-    blk = to_block(fig, "x", "caption", dpi=60)
+    blk = to_block(fig, "x", "caption", dpi=60, png=True)
     assert blk.png.startswith(b"\x89PNG") and blk.svg is not None and b"<svg" in blk.svg
     html_img = render_html(_run())
     assert "data:image/png" not in html_img or "data:image/svg+xml" in html_img  # no figure in this run

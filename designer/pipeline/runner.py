@@ -37,7 +37,8 @@ from designer.pipeline.outputs import StageOutput, deep_merge
 from designer.pipeline.progress import Progress
 from designer.pipeline.registry import load_stage, resolve_order
 from designer.problem.spec import Problem, canonical_json
-from designer.report.blocks import Certificate
+from designer.report.blocks import Certificate, Figure
+from designer.report.figures import figure_options
 from designer.report.render import render_html, render_markdown
 
 __all__ = ["RunResult", "Verdict", "run_stages", "run_problem", "write_outputs", "default_out_dir",
@@ -153,17 +154,19 @@ def run_stages(problem: Problem, progress: Progress | None = None) -> RunResult:
     ctx = RunContext(problem=problem, progress=progress)
     order = resolve_order(problem.stages)
     timings: dict[str, float] = {}
+    report = problem.section("report")
     for name in order:
         mod = load_stage(name)
         t0 = time.perf_counter()
-        with progress.stage(mod.TITLE):
+        with progress.stage(mod.TITLE), figure_options(dpi=report.dpi, png=report.png):
             out = mod.run(ctx)
         if not isinstance(out, StageOutput):
             raise TypeError(f"stage {name} returned {type(out).__name__}, not StageOutput")
         timings[name] = time.perf_counter() - t0
         ctx.results[name] = out
     verdict = Verdict(certificates=tuple(c for n in order for c in ctx.results[n].certificates))
-    _finalize(ctx, order, verdict)
+    with figure_options(dpi=report.dpi, png=report.png):
+        _finalize(ctx, order, verdict)
     summary: dict = {"problem": {"name": problem.name, "hash": problem.hash(), "kind": problem.kind}}
     coeffs: dict = {
         "designer_version": __version__,
@@ -242,9 +245,8 @@ def _collect_files(result: RunResult) -> dict[str, bytes]:
             files[rel] = data if isinstance(data, bytes) else str(data).encode()
         if out.section is not None:
             for blk in out.section.blocks:
-                png = getattr(blk, "png", None)
-                if png is not None:
-                    files[f"figures/{blk.name}.png"] = png
+                if isinstance(blk, Figure):
+                    files.update(blk.files)
     files["report.html"] = render_html(result).encode()
     files["report.md"] = render_markdown(result).encode()
     return files

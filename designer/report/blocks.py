@@ -25,26 +25,47 @@ ROLE_TEXT = {
 }
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Figure:
-    """A rendered figure.
+    """A rendered figure: its SVG, its PNG, or both (at least one).
 
     Parameters
     ----------
     name : str
-        File stem (``figures/<name>.png``).
-    png : bytes
-        PNG image (``figures/<name>.png``, the Markdown report; the HTML report when there is no SVG).
+        File stem (``figures/<name>.svg``, ``figures/<name>.png``).
     caption : str
         Caption shown under the figure (cite the report's figure number).
     svg : bytes, optional
-        The same figure as SVG (vector), embedded in the HTML report.
+        The figure as SVG (vector): embedded in the HTML report, written to ``figures/<name>.svg`` and, without
+        a PNG, referenced by the Markdown report.
+    png : bytes, optional
+        The figure as PNG: written to ``figures/<name>.png`` and referenced by the Markdown report; embedded in
+        the HTML report when there is no SVG (one larger than its size cap).
     """
 
     name: str
-    png: bytes
     caption: str
     svg: bytes | None = None
+    png: bytes | None = None
+
+    def __post_init__(self) -> None:
+        if self.svg is None and self.png is None:
+            raise ValueError(f"figure {self.name!r} has neither an SVG nor a PNG")
+
+    @property
+    def files(self) -> dict[str, bytes]:
+        """``{relative path: bytes}`` of the figure's files (``figures/<name>.svg`` and/or ``.png``)."""
+        out = {}
+        if self.svg is not None:
+            out[f"figures/{self.name}.svg"] = self.svg
+        if self.png is not None:
+            out[f"figures/{self.name}.png"] = self.png
+        return out
+
+    @property
+    def markdown_path(self) -> str:
+        """The file the Markdown report shows: the PNG when there is one (asked for, or the SVG too large)."""
+        return f"figures/{self.name}.{'png' if self.png is not None else 'svg'}"
 
 
 @dataclass(frozen=True)

@@ -1,14 +1,18 @@
 """Figure helpers: matplotlib (Agg) to deterministic SVG and PNG bytes.
 
 Stages build their figures with :func:`figure` and turn them into
-:class:`~designer.report.blocks.Figure` blocks with :func:`to_block`: an SVG
-(vector, embedded in ``report.html``) and a PNG at ``report.dpi`` (the
-``figures/`` files and ``report.md``). A figure whose SVG would be larger
-than :data:`SVG_MAX_BYTES` (dense noisy traces) is embedded as its PNG, so the
-report stays one file of a reasonable size; :func:`decimate` thins dense
-curves to what the eye can resolve before they are drawn, and
-:func:`line_style` gives more distinct curves than the colour cycle has
-colours.
+:class:`~designer.report.blocks.Figure` blocks with :func:`to_block`. A figure
+is rendered once, as SVG (vector: embedded in ``report.html``, written to
+``figures/<name>.svg``, referenced by ``report.md``). A PNG at ``report.dpi``
+is rendered only where it is needed: when the SVG would be larger than
+:data:`SVG_MAX_BYTES` (dense noisy traces; the report then embeds the PNG and
+stays one file of a reasonable size), or when the problem file asks for PNGs
+(``[report] png = true``: ``figures/<name>.png`` beside every SVG, referenced
+by ``report.md``). :func:`figure_options` sets both for the figures built
+inside it (the pipeline's runner applies the ``[report]`` table);
+:func:`decimate` thins dense curves to what the eye can resolve before they
+are drawn, and :func:`line_style` gives more distinct curves than the colour
+cycle has colours.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import contextvars
 import io
 import re
 from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Iterator
 
 import numpy as np
@@ -28,26 +33,49 @@ if TYPE_CHECKING:  # matplotlib is imported when a figure is drawn, not with the
     from matplotlib.figure import Figure as MplFigure
 
 __all__ = ["figure", "to_png", "to_svg", "to_block", "bode_axes", "decimate", "line_style", "SVG_MAX_BYTES",
-           "figure_dpi"]
+           "FigureOptions", "figure_options"]
 
 _DPI = 110
-_DPI_VAR: contextvars.ContextVar[int] = contextvars.ContextVar("designer_report_dpi", default=_DPI)
 
 
-@contextmanager
-def figure_dpi(dpi: int) -> Iterator[None]:
-    """Render the PNGs of the figures built inside the block at ``dpi`` (the ``report.dpi`` key).
+@dataclass(frozen=True, kw_only=True)
+class FigureOptions:
+    """How :func:`to_block` renders (the ``[report]`` keys ``dpi`` and ``png``).
 
     Parameters
     ----------
     dpi : int
         Resolution of the PNGs.
+    png : bool
+        Render a PNG of every figure (default: only of a figure whose SVG is too large).
     """
-    token = _DPI_VAR.set(int(dpi))
+
+    dpi: int = _DPI
+    png: bool = False
+
+
+_OPTIONS: contextvars.ContextVar[FigureOptions] = contextvars.ContextVar("designer_report_figures",
+                                                                         default=FigureOptions())
+
+
+@contextmanager
+def figure_options(*, dpi: int = _DPI, png: bool = False) -> Iterator[None]:
+    """Render the figures built inside the block with these options (the ``[report]`` table).
+
+    Parameters
+    ----------
+    dpi : int
+        Resolution of the PNGs (``report.dpi``).
+    png : bool
+        A PNG of every figure too (``report.png``).
+    """
+    token = _OPTIONS.set(FigureOptions(dpi=int(dpi), png=bool(png)))
     try:
         yield
     finally:
-        _DPI_VAR.reset(token)
+        _OPTIONS.reset(token)
+
+
 #: Largest SVG embedded in the HTML report; a larger figure is embedded as its PNG [bytes].
 SVG_MAX_BYTES = 700_000
 _PATH_DATA = re.compile(r'\bd="[^"]*"')
@@ -174,8 +202,13 @@ def to_svg(fig: MplFigure) -> bytes:
     return _PATH_DATA.sub(lambda m: _COORD.sub(r"\1", m.group(0)), buf.getvalue().decode()).encode()
 
 
-def to_block(fig: MplFigure, name: str, caption: str, dpi: int | None = None, vector: bool = True) -> Figure:
-    """A report :class:`~designer.report.blocks.Figure` from a matplotlib figure (SVG and PNG, module doc).
+def to_block(fig: MplFigure, name: str, caption: str, dpi: int | None = None, vector: bool = True,
+             png: bool | None = None) -> Figure:
+    """A report :class:`~designer.report.blocks.Figure` from a matplotlib figure, rendered once (module doc).
+
+    The layout is computed once (``tight_layout``), then the SVG is rendered;
+    the PNG only when the SVG is dropped or a PNG is asked for. ``fig`` is
+    closed afterwards.
 
     Parameters
     ----------
@@ -186,18 +219,25 @@ def to_block(fig: MplFigure, name: str, caption: str, dpi: int | None = None, ve
     caption : str
         Caption (cite the report's figure).
     dpi : int, optional
-        Resolution of the PNG (default: the one set by :func:`figure_dpi`, else 110).
+        Resolution of the PNG (default: the one set by :func:`figure_options`, else 110).
     vector : bool
-        Also render the SVG for the HTML report (dropped when larger than :data:`SVG_MAX_BYTES`).
+        Render the SVG (dropped when larger than :data:`SVG_MAX_BYTES`); False: the PNG only.
+    png : bool, optional
+        Render the PNG too (default: as :func:`figure_options` says; without an SVG the PNG is always rendered).
     """
-    svg = None
+    import matplotlib.pyplot as plt
+
+    opts = _OPTIONS.get()
     fig.tight_layout()
-    if vector:
-        svg = to_svg(fig)
-        if len(svg) > SVG_MAX_BYTES:
-            svg = None
-    return Figure(name=name, png=to_png(fig, _DPI_VAR.get() if dpi is None else dpi, layout=False), caption=caption,
-                  svg=svg)
+    svg = to_svg(fig) if vector else None
+    if svg is not None and len(svg) > SVG_MAX_BYTES:
+        svg = None
+    want_png = opts.png if png is None else png
+    if svg is None or want_png:
+        return Figure(name=name, caption=caption, svg=svg,
+                      png=to_png(fig, opts.dpi if dpi is None else dpi, layout=False))
+    plt.close(fig)
+    return Figure(name=name, caption=caption, svg=svg)
 
 
 def bode_axes(height_in: float = 4.8) -> tuple[MplFigure, Axes, Axes]:

@@ -225,7 +225,7 @@ def render_markdown(result: RenderedRun) -> str:
                     lines += [f"*{blk.caption}*", ""]
                 lines += _md_table(blk.header, blk.rows) + [""]
             elif isinstance(blk, Figure):
-                lines += [f"![{blk.caption}](figures/{blk.name}.png)", "", f"*{blk.caption}*", ""]
+                lines += [f"![{blk.caption}]({blk.markdown_path})", "", f"*{blk.caption}*", ""]
     lines += ["## Time per stage", ""]
     lines += _md_table(("stage", "time [s]"), [(n, f"{t:.2f}") for n, t in result.timings_s.items()]) + [""]
     lines += ["## Appendix: the problem as given", "", "```toml", _problem_text(result).rstrip(), "```", ""]

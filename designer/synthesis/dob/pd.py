@@ -111,6 +111,36 @@ def _feasible(m: Margins, spec: LoopSpec) -> bool:
             and m.sensitivity_peak_db <= spec.sensitivity_peak_max_db and out_ok)
 
 
+def _meets_limits(f: np.ndarray, loop: np.ndarray, inner_db: np.ndarray | None, spec: LoopSpec) -> bool:
+    """``_feasible(loop_margins(f, loop, S_DOB), spec)`` without the record: the same expressions of
+    :func:`~designer.synthesis.dob.margins.loop_margins` on the same arrays (so the same bits), each limit
+    checked as soon as its quantity is known, the cheap ones first (``inner_db`` is ``20 log10 |S_DOB|``).
+    """
+    ldb = 20 * np.log10(np.abs(loop))
+    ix = np.flatnonzero(np.sign(ldb[:-1]) * np.sign(ldb[1:]) < 0)
+    if ix.size == 0 or (spec.single_crossover and ix.size != 1):
+        return False
+    s = -20 * np.log10(np.abs(1 + loop))
+    if not float(s[int(np.argmax(s))]) <= spec.sensitivity_peak_max_db:
+        return False
+    if inner_db is not None and spec.output_sensitivity_peak_max_db is not None:
+        sout = s + inner_db
+        so = float(sout[int(np.argmax(sout))])
+        if np.isfinite(so) and not so <= spec.output_sensitivity_peak_max_db:
+            return False
+    a0 = np.angle(loop[0])
+    ph = np.degrees(np.unwrap(np.angle(loop)) - np.angle(loop[0]) + (a0 - 2 * np.pi if a0 > 0 else a0))
+    t = ldb[ix] / (ldb[ix] - ldb[ix + 1])
+    pm = 180.0 + ph[ix] + t * (ph[ix + 1] - ph[ix])
+    pm = (pm + 180.0) % 360.0 - 180.0
+    if not float(np.min(pm)) >= spec.phase_margin_min_deg:
+        return False
+    k = np.floor((ph + 180.0) / 360.0)
+    ip = np.flatnonzero(k[:-1] != k[1:])
+    gm = float(np.min(np.abs(0.5 * (ldb[ip] + ldb[ip + 1])))) if ip.size else float("inf")
+    return gm >= spec.gain_margin_min_db
+
+
 @dataclass(frozen=True, kw_only=True)
 class PdDesign:
     """The chosen PD and how it was found.
@@ -165,23 +195,24 @@ def _no_pd(label: str, spec: LoopSpec, n_cands: int, rejected: int) -> Infeasibl
         f"[loop] limits")
 
 
-def _refine(feasible, stable, rs: np.ndarray, fxs: np.ndarray, best: tuple) -> tuple:
-    """Local refinement of the grid winner ``best = (f_x, r, K_p, margins)``: bisection on f_x at 9 ratios r."""
+def _refine(passes, feasible, stable, rs: np.ndarray, fxs: np.ndarray, best: tuple) -> tuple:
+    """Local refinement of the grid winner ``best = (f_x, r, K_p, margins)``: bisection on f_x at 9 ratios r
+    (``passes(f_x, r)`` the verdict of ``feasible(f_x, r)[0]`` without the margin records)."""
     fx, r, kp, ms = best
     step_r = rs[1] / rs[0]
     step_f = fxs[1] / fxs[0]
     f_top = fxs[-1]
     for rr in r * step_r ** np.linspace(-1, 1, 9):
         rr = float(np.clip(rr, rs[0], rs[-1]))
-        lo = next((v for v in (fx, fx / step_f) if feasible(v, rr)[0]), None)
+        lo = next((v for v in (fx, fx / step_f) if passes(v, rr)), None)
         if lo is None:
             continue
         hi = min(lo * step_f, f_top)
-        while hi > lo and feasible(hi, rr)[0]:
+        while hi > lo and passes(hi, rr):
             lo, hi = hi, min(hi * step_f, f_top)
         for _ in range(25 if hi > lo else 0):
             mid = np.sqrt(lo * hi)
-            if feasible(mid, rr)[0]:
+            if passes(mid, rr):
                 lo = mid
             else:
                 hi = mid
@@ -230,11 +261,15 @@ def design_pd(f_hz: ArrayLike, outers: Sequence[Callable[[np.ndarray], np.ndarra
     dgrid = (1 - zi) / ts_s * (1 - beta) / (1 - beta * zi)
     p_grid = [o(f) for o in outers]
     s_grid = [s(f) for s in inner_sensitivities] if inner_sensitivities else [None] * len(p_grid)
+    s_db = [None if s is None else 20 * np.log10(np.abs(np.asarray(s))) for s in s_grid]
     n_eval = 0
     # Repeated requests (every zero ratio of the grid at one crossover, the grid pass then the stability pass)
     # are answered from memory; plants are evaluated lazily: a candidate fails as soon as one plant fails.
+    # Where only the verdict is needed (the grid pass, the bisection) it is taken without the margin records
+    # (_meets_limits: the same numbers, each limit checked as soon as its quantity is known).
     p_at: dict[float, complex] = {}
     seen: dict[tuple[float, float, int], Margins] = {}
+    verdicts: dict[tuple[float, float, int], bool] = {}
 
     def gain_at(fx, r):
         zx = np.exp(-2j * np.pi * fx * ts_s)
@@ -250,18 +285,32 @@ def design_pd(f_hz: ArrayLike, outers: Sequence[Callable[[np.ndarray], np.ndarra
             seen[key] = loop_margins(f, c * p_grid[i], s_grid[i])
         return seen[key]
 
-    def feasible(fx, r, n_plants=None):
+    def meets(fx, r, kp, i):
+        key = (float(fx), float(r), i)
+        if key in seen:
+            return _feasible(seen[key], spec)
+        if key not in verdicts:
+            c = kp * (1 + dgrid / (2 * np.pi * r * fx))
+            verdicts[key] = _meets_limits(f, c * p_grid[i], s_db[i], spec)
+        return verdicts[key]
+
+    def feasible(fx, r, n_plants=None, records=True):
         # plants in turn, nominal first; the first one that fails decides (the others are not evaluated)
         nonlocal n_eval
         n = len(p_grid) if n_plants is None else n_plants
         n_eval += n  # counted per request, as the search defines it
         kp = gain_at(fx, r)
+        if not records:
+            return all(meets(fx, r, kp, i) for i in range(n)), kp, None
         ms = []
         for i in range(n):
             ms.append(margins_of(fx, r, kp, i))
             if not _feasible(ms[-1], spec):
                 return False, kp, ms
         return True, kp, ms
+
+    def passes(fx, r, n_plants=None):
+        return feasible(fx, r, n_plants, records=False)[0]
 
     def make_pd(kp, fx, r):
         return pd_filter(kp, kp / (2 * np.pi * r * fx), spec.derivative_filter_hz, ts_s)
@@ -270,10 +319,7 @@ def design_pd(f_hz: ArrayLike, outers: Sequence[Callable[[np.ndarray], np.ndarra
     fxs = np.geomspace(*spec.crossover_range_hz, spec.crossover_points)
     # The grid pass on the nominal plant; the other plants only for the candidates in the order they are
     # taken (the first one feasible on every plant with a stable loop wins, as if the grid were all-plant).
-    feas = np.zeros((rs.size, fxs.size), bool)
-    for i, r in enumerate(rs):
-        for j, fx in enumerate(fxs):
-            feas[i, j] = feasible(fx, r, 1)[0]
+    feas = np.array([[passes(fx, r, 1) for fx in fxs] for r in rs], bool).reshape(rs.size, fxs.size)
     cands = sorted(((fxs[j], rs[i], i, j) for i, j in zip(*np.nonzero(feas))), key=lambda c: (-c[0], c[1]))
     rejected = 0
     for fx, r, i, j in cands:
@@ -285,7 +331,8 @@ def design_pd(f_hz: ArrayLike, outers: Sequence[Callable[[np.ndarray], np.ndarra
         rejected += 1
     else:
         raise _no_pd(label, spec, len(cands), rejected)
-    best = _refine(feasible, lambda kp_, fx_, r_: is_stable(make_pd(kp_, fx_, r_)), rs, fxs, (fx, r, kp, ms))
+    best = _refine(passes, feasible, lambda kp_, fx_, r_: is_stable(make_pd(kp_, fx_, r_)), rs, fxs,
+                   (fx, r, kp, ms))
     fx, r, kp, ms = best
     pd = make_pd(kp, fx, r)
     return PdDesign(pd=pd, kp=float(kp), kd_s=float(kp / (2 * np.pi * r * fx)),

@@ -35,7 +35,8 @@ from numpy.typing import ArrayLike
 from designer.lti.noncausal import Noncausal
 
 __all__ = ["BAND_GAIN", "CaseResponses", "ConvergenceCertificate", "rho_and_margin", "convergence_certificate",
-           "lifted_convergence_norm", "lifted_convergence_norms", "lifted_end_effect", "phase_reversal"]
+           "lifted_convergence_norm", "lifted_convergence_norms", "lifted_end_effect", "LiftedNorms", "lifted_norms",
+           "phase_reversal"]
 
 #: The learning band: ``|Q L T_u| >= BAND_GAIN``.
 BAND_GAIN = 0.05
@@ -302,7 +303,66 @@ def lifted_end_effect(q: Noncausal, l: Noncausal, tu_impulse: ArrayLike, n: int,
         Samples at the trial's end.
     """
     _, v = _top_singular(_lifted_operator(_lifted_ql(q, l, n), tu_impulse, n, 0))
+    return _end_share(v, n, end)
+
+
+def _end_share(v: np.ndarray, n: int, end: int) -> float:
     return float(np.sum(v[n - end:] ** 2) / np.sum(v ** 2))
+
+
+@dataclass(frozen=True, kw_only=True)
+class LiftedNorms:
+    """Lifted-matrix norms of ``I - Q L T_u`` of every case (:func:`lifted_norms`).
+
+    Parameters
+    ----------
+    full : Mapping
+        ``{case_id: norm of the full-trial map}``.
+    interior : Mapping
+        ``{case_id: norm of the interior block}`` (``trim_samples`` left out at each end).
+    trim_samples : int
+        Samples left out at each end for the interior block.
+    end_share : float or None
+        :func:`lifted_end_effect` of the case with the largest full norm over its last ``trim_samples``
+        samples (``None`` without cases).
+    """
+
+    full: Mapping[str, float]
+    interior: Mapping[str, float]
+    trim_samples: int
+    end_share: float | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "full", MappingProxyType(dict(self.full)))
+        object.__setattr__(self, "interior", MappingProxyType(dict(self.interior)))
+
+
+def lifted_norms(q: Noncausal, l: Noncausal, tu_impulses: Mapping[str, ArrayLike], n: int,
+                 trim: int) -> LiftedNorms:
+    """:func:`lifted_convergence_norms` of the full trial and of the interior block, and the end share of the
+    worst case (:func:`lifted_end_effect`), the lifted ``Q L`` built once and each case's Lanczos run once (the
+    worst case's top singular vector gives its end share).
+
+    Parameters
+    ----------
+    q, l : Noncausal
+        ``Q_ILC`` and the learning filter, applied as in the update.
+    tu_impulses : Mapping
+        ``{case_id: impulse response of T_u}``.
+    n : int
+        Trial length [samples].
+    trim : int
+        Samples left out at each end of the interior block (0: the full trial), and the end whose share is
+        measured.
+    """
+    ql = _lifted_ql(q, l, n)
+    full, vectors = {}, {}
+    for cid, imp in tu_impulses.items():
+        full[cid], vectors[cid] = _top_singular(_lifted_operator(ql, imp, n, 0))
+    interior = {cid: _interior_norm(ql, imp, n, trim) if trim > 0 else full[cid] for cid, imp in tu_impulses.items()}
+    worst = max(full, key=full.get) if full else None
+    share = _end_share(vectors[worst], n, trim) if worst is not None else None
+    return LiftedNorms(full=full, interior=interior, trim_samples=trim, end_share=share)
 
 
 def phase_reversal(l_fn: Callable[[np.ndarray], np.ndarray], f_hz: ArrayLike, tu: ArrayLike,

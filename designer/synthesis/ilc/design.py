@@ -36,8 +36,7 @@ from designer.errors import CertificateError, InfeasibleDesignError, SpecError
 from designer.lti.noncausal import Noncausal
 from designer.lti.zpk import Zpk
 from designer.synthesis.ilc.certificate import (ConvergenceCertificate, convergence_certificate,
-                                                lifted_convergence_norm, lifted_convergence_norms,
-                                                lifted_end_effect)
+                                                lifted_convergence_norm, lifted_norms)
 from designer.synthesis.ilc.fir_design import RobustFirDesign, robust_fir_design
 from designer.synthesis.ilc.filters import q_bandwidth_hz, q_ilc, q_ilc_response, unit_q
 from designer.synthesis.ilc.loops import IlcLoops
@@ -274,14 +273,10 @@ def _lifted_norms(q: Noncausal, learning: Noncausal, loops: IlcLoops) -> dict:
     The interior block leaves out twice the filters' total preview at each end: the samples where the
     preview runs past the recorded error (zero padding) and the input learnt there acts after the trial.
     """
-    n = loops.lifted_samples
     trim = 2 * (q.preview_samples + learning.preview_samples)
-    full = lifted_convergence_norms(q, learning, loops.case_impulses, n)
-    interior = lifted_convergence_norms(q, learning, loops.case_impulses, n, trim=trim)
-    worst = max(full, key=full.get) if full else None
-    share = lifted_end_effect(q, learning, loops.case_impulses[worst], n, trim) if worst is not None else None
-    return dict(case_lifted_norm=full, case_lifted_interior_norm=interior, lifted_trim_samples=trim,
-                lifted_end_share=share)
+    ln = lifted_norms(q, learning, loops.case_impulses, loops.lifted_samples, trim)
+    return dict(case_lifted_norm=ln.full, case_lifted_interior_norm=ln.interior, lifted_trim_samples=trim,
+                lifted_end_share=ln.end_share)
 
 
 def nominal_plant_design(spec: IlcSpec, loops: IlcLoops, learning_model: str, *,
