@@ -95,3 +95,21 @@ def test_run_stages_applies_the_report_table():
     assert _png_width_px(figs[0].png) == round(7.5 * 60)
     plain = run_stages(_problem())
     assert all(b.png is None for b in plain.outputs["plant"].section.blocks if isinstance(b, Figure))
+
+
+def test_mathtext_parsed_once_for_every_parser():
+    from matplotlib import mathtext
+    from matplotlib.font_manager import FontProperties
+
+    figure()  # the first figure installs the shared cache
+    a = mathtext.MathTextParser("path").parse(r"$\mathdefault{10^{3}}$", 72, FontProperties(size=10))
+    b = mathtext.MathTextParser("path").parse(r"$\mathdefault{10^{3}}$", 72, FontProperties(size=10))
+    assert a is b  # two parsers (two renderers), one parse
+    c = mathtext.MathTextParser("path").parse(r"$\mathdefault{10^{3}}$", 72, FontProperties(size=20))
+    assert c is not a and c.height > a.height
+    fig, ax = figure()
+    ax[0, 0].loglog([1, 1e4], [1e-3, 1e2])
+    first = to_block(fig, "x", "c").svg
+    fig, ax = figure()
+    ax[0, 0].loglog([1, 1e4], [1e-3, 1e2])
+    assert to_block(fig, "x", "c").svg == first

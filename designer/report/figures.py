@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextvars
 import io
 import re
+import threading
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Iterator
@@ -134,6 +135,45 @@ def decimate(x: np.ndarray, *ys: np.ndarray, n_bins: int = 600, log: bool = Fals
     return (x[idx], *(np.asarray(y)[idx] for y in ys))
 
 
+_MATHTEXT_CACHE_MAX = 4096
+_MATHTEXT_LOCK = threading.Lock()
+
+
+def _share_mathtext_cache() -> None:
+    """Parse each mathtext string once per process, not once per figure.
+
+    Matplotlib caches a parsed mathtext string (every tick label of a log
+    axis, ``$10^{3}$``) per parser object, and every SVG renderer makes its
+    own parser, so each figure parsed its labels again, twice (layout and
+    drawing). The parse depends only on the parser's output type and the
+    arguments matplotlib keys its cache with, so one cache keyed on those
+    serves every parser (the same results, found once). Matplotlib's own cache
+    stays when its method does not have the expected form.
+    """
+    from matplotlib import mathtext
+
+    cls = mathtext.MathTextParser
+    parse = getattr(cls._parse_cached, "__wrapped__", None)
+    if parse is None or getattr(cls._parse_cached, "_designer_shared", False):
+        return
+    cache: dict[tuple, Any] = {}
+
+    def parse_shared(self, s, dpi, prop, antialiased, load_glyph_flags):
+        key = (self._output_type, s, dpi, prop, antialiased, load_glyph_flags)
+        with _MATHTEXT_LOCK:
+            hit = cache.get(key)
+        if hit is None:
+            hit = parse(self, s, dpi, prop, antialiased, load_glyph_flags)
+            with _MATHTEXT_LOCK:
+                if len(cache) >= _MATHTEXT_CACHE_MAX:
+                    cache.clear()
+                cache[key] = hit
+        return hit
+
+    parse_shared._designer_shared = True
+    cls._parse_cached = parse_shared
+
+
 def figure(nrows: int = 1, ncols: int = 1, width_in: float = 7.5, height_in: float = 3.6,
            **kw: Any) -> tuple[MplFigure, np.ndarray]:
     """A new figure and its axes (Agg backend, no display needed).
@@ -156,6 +196,8 @@ def figure(nrows: int = 1, ncols: int = 1, width_in: float = 7.5, height_in: flo
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
+
+    _share_mathtext_cache()
 
     fig, ax = plt.subplots(nrows, ncols, figsize=(width_in, height_in), squeeze=False, **kw)
     for a in ax.ravel():
