@@ -140,7 +140,7 @@ _MATHTEXT_LOCK = threading.Lock()
 
 
 def _share_mathtext_cache() -> None:
-    """Parse each mathtext string once per process, not once per figure.
+    """Parse each mathtext string once per process (per size and resolution), not once per figure.
 
     Matplotlib caches a parsed mathtext string (every tick label of a log
     axis, ``$10^{3}$``) per parser object, and every SVG renderer makes its
