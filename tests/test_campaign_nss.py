@@ -105,7 +105,7 @@ def test_builtin_score_campaign_runs_over_the_30_cases(tmp_path):
     assert set(s["worst_per_case"]["rpe_pp_pct_tp"]["example"]) == set(s["cases"])
     certs = [c for c in res.outputs["campaign"].certificates]
     assert certs and all(c.passed for c in certs)
-    for f in ("campaign/results.parquet", "campaign/execution.json", "figures/campaign_boxplots.png"):
+    for f in ("campaign/results.parquet", "campaign/execution.json", "figures/campaign_boxplots.svg"):
         assert (out / f).is_file()
     # deterministic outputs: the same problem gives the same results file and summary bytes
     res2 = run_stages(prob)  # all 30 resumed from the store

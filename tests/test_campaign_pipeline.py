@@ -62,5 +62,5 @@ def test_nss_campaign_pipeline(tmp_path):
     assert t.num_rows == 24 and "wall_s" not in t.column_names
     assert t.column("ilc_l2_last_tp").null_count == 12  # absent (null) for the loops without learning
     md = (out / "report.md").read_text()
-    assert "Robustness campaign" in md and "figures/campaign_boxplots.png" in md
-    assert (out / "figures" / "campaign_worst_writing_max_error_tp.png").is_file()
+    assert "Robustness campaign" in md and "figures/campaign_boxplots.svg" in md
+    assert (out / "figures" / "campaign_worst_writing_max_error_tp.svg").is_file()

@@ -69,7 +69,7 @@ def test_stage_exports_collected_filters(tmp_path):
     blocks = out.section.blocks
     assert any(isinstance(b, Table) and len(b.rows) == 2 * len(names) for b in blocks)
     fig = [b for b in blocks if isinstance(b, Figure)]
-    assert len(fig) == 1 and fig[0].png.startswith(b"\x89PNG")
+    assert len(fig) == 1 and fig[0].png is None and b"<svg" in fig[0].svg
     assert out.summary["export"]["all_passed"] and out.summary["export"]["n_filters"] == len(names)
     assert out.data.passed
     # Through the runner's writer: the header file lands beside coefficients.json, and the JSON is valid.
@@ -78,7 +78,7 @@ def test_stage_exports_collected_filters(tmp_path):
     d = write_outputs(result, tmp_path / "run")
     assert (d / "coefficients.h").read_bytes() == out.files["coefficients.h"]
     assert json.loads((d / "coefficients.json").read_text())["export"]["word_length_bits"] == 32
-    assert (d / "figures" / "export_quantized_responses.png").is_file()
+    assert (d / "figures" / "export_quantized_responses.svg").is_file()
     assert "DSP export" in (d / "report.html").read_text()
 
 
@@ -86,7 +86,7 @@ def test_stage_output_is_byte_identical_across_runs():
     a = _run(dob_filters())[2]
     b = _run(dict(reversed(list(dob_filters().items()))))[2]
     assert a.files["coefficients.h"] == b.files["coefficients.h"]
-    assert a.section.blocks[2].png == b.section.blocks[2].png
+    assert a.section.blocks[2].svg == b.section.blocks[2].svg
 
 
 def test_failed_verification_is_reported_not_hidden():
