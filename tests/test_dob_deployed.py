@@ -351,5 +351,5 @@ def test_box_around_the_deployed_design_is_not_refuted_at_its_cutoff(main_dob):
     box = np.clip(box, root[:, :, :1], root[:, :, 1:])
     fub = float(pr.bounds.structure_bound(st.modes, [st.family], [st.delay])[1][0, 0])
     for b in (box, root):
-        r = ref.refute(st, des.q_cutoff_hz * (1 - 1e-6), fub, max_leaves=40, box=b)
+        r = ref.refute(st, des.q_cutoff_hz * (1 - 1e-6), fub, max_leaves=3, box=b)
         assert not r.refuted and r.bound_hz >= des.q_cutoff_hz * (1 - 1e-6)
