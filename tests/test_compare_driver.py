@@ -145,6 +145,25 @@ def test_disturbance_estimate_is_nu_for_an_exact_model(standin):
     assert np.array_equal(r.u_last_track, setup.u1_track - corr)
 
 
+def test_disturbance_estimate_is_nu_on_a_prerolled_trial(standin):
+    """Trials that start from the loop pre-rolled on nu: the estimate subtracts P i from the trial's initial
+    plant state, so it is nu itself, without the initial position and velocity's drift a + b t; from rest the
+    same subtraction leaves that drift."""
+    setup = dataclasses.replace(standin["setup"], preroll_samples=300)
+    r = run_trials(setup, setup.law("disturbance_estimation"), 2, nonrepeatable=False)
+    nu = setup.disturbances.trial(0).nu_track
+    np.testing.assert_allclose(r.nu_hat_track, nu, rtol=0, atol=tol(1e-9) * np.max(np.abs(setup.y_d_track)))
+    # the independent reference: the pre-rolled loop simulated directly, P i of scipy from that plant state
+    x0 = setup.sim.settle(nu[N - 300:])
+    _, _, res = _trial(setup, setup.u1_track, 0, 1.0, False, x0)
+    p = standin["plant"]
+    _, y_free, _ = sig.dlsim(sig.StateSpace(p.a, p.b[:, :1], p.c, p.d[:, :1], dt=p.ts_s), res.i_a, x0=x0[0])
+    np.testing.assert_allclose(res.m_track - y_free[:, 0], nu, rtol=0,
+                               atol=tol(1e-9) * np.max(np.abs(setup.y_d_track)))
+    drift = res.m_track - setup.plant(res.i_a) - nu  # P i from rest: the free response stays in
+    assert np.max(np.abs(drift)) > 1e3 * tol(1e-9) * np.max(np.abs(setup.y_d_track))
+
+
 def test_trial_offset_selects_other_realisations(standin):
     setup = standin["setup"]
     a = run_trials(setup, HoldInputLaw(), 2, rro_scale=0.0)

@@ -16,8 +16,9 @@ reference ``y_d`` and the same first input ``u_1``; every trial starts from
 the setup's initial state (rest, or steady track following of ``nu`` after
 its pre-roll). Learning uses the measured error; ``z_j`` holds the trial
 signals the law names in its ``signals`` attribute (default the current
-``i_j`` [A]; ``"m"``: the measured position), or what ``z_model`` computes
-from the input.
+``i_j`` [A]; ``"m"``: the measured position; ``"x0_plant"``: the plant
+model's state at the trial start, :meth:`TrialSetup.model_initial_state`,
+``None`` from rest), or what ``z_model`` computes from the input.
 
 Norms (Fig. 4.10, 4.12, 5.1-5.7) are of the true error over the whole trial
 (all ``N`` samples), in track pitch (TP): ``l2 = sqrt(sum_k e_k^2)``,
@@ -153,15 +154,31 @@ class TrialSetup:
         """
         if self.preroll_samples <= 0 or rro_scale == 0:
             return None
-
-        def settle(loop: LoopSimulator) -> tuple[np.ndarray, np.ndarray]:
-            nu = self.trial_disturbance(0).nu_track
-            p = min(self.preroll_samples, nu.size)
-            return loop.settle(rro_scale * nu[nu.size - p:])
-
         if sim is not None and sim is not self.sim:
-            return settle(sim)
-        return self.cache.get(("x0", float(rro_scale)), lambda: settle(self.sim))
+            return self._settle(sim, rro_scale)
+        return self.cache.get(("x0", float(rro_scale)), lambda: self._settle(self.sim, rro_scale))
+
+    def model_initial_state(self, rro_scale: float = 1.0) -> np.ndarray | None:
+        """The plant model's state at the trial start: the model loop after the same pre-roll (``None``: rest).
+
+        The estimating laws subtract the model's response ``P i`` from this
+        state (its free response is in every measured trial), so that
+        ``m - P i`` carries no trace of the initial position and velocity.
+
+        Parameters
+        ----------
+        rro_scale : float
+            Multiplies ``nu``.
+        """
+        if self.preroll_samples <= 0 or rro_scale == 0:
+            return None
+        return self.cache.get(("x0_model", float(rro_scale)), lambda: self._settle(self.model_sim, rro_scale))[0]
+
+    def _settle(self, loop: LoopSimulator, rro_scale: float) -> tuple[np.ndarray, np.ndarray]:
+        """``loop``'s state after the pre-roll: track following the end of ``rro_scale nu`` at rest."""
+        nu = self.trial_disturbance(0).nu_track
+        p = min(self.preroll_samples, nu.size)
+        return loop.settle(rro_scale * nu[nu.size - p:])
 
     def tu(self, x: np.ndarray) -> np.ndarray:
         """Model ``T_u x`` (loop input to position).
@@ -183,15 +200,18 @@ class TrialSetup:
         """
         return self.model_sim.run(np.zeros_like(x), d_track=x).y_track + x
 
-    def plant(self, i_a: np.ndarray) -> np.ndarray:
-        """Model ``P i`` (plant command to position).
+    def plant(self, i_a: np.ndarray, x0_plant: np.ndarray | None = None) -> np.ndarray:
+        """Model ``P i`` (plant command to position), from rest or from the plant state ``x0_plant``.
 
         Parameters
         ----------
         i_a : numpy.ndarray
             Plant command [A].
+        x0_plant : numpy.ndarray, optional
+            Initial state of the plant model (:meth:`model_initial_state`); default rest.
         """
-        return self.plant_sim.run(i_a).y_track
+        x0 = None if x0_plant is None else (x0_plant, np.zeros(self.plant_sim.controller.n_states))
+        return self.plant_sim.run(i_a, x0=x0).y_track
 
     def learn(self, e: np.ndarray) -> np.ndarray:
         """``Q L e`` of the deployed design on a finite record (zero-padded error).
@@ -317,13 +337,16 @@ class _Log:
         self.solvers.append(str(getattr(up, "solver", getattr(law, "solver_name", type(law).__name__))))
 
 
-def _z(law: UpdateLaw, res: LoopResponse) -> dict[str, np.ndarray]:
-    """The trial signals ``law`` names in ``signals`` (default the current)."""
+def _z(law: UpdateLaw, res: LoopResponse, x0_plant: Callable[[], np.ndarray | None]) -> dict[str, np.ndarray]:
+    """The trial signals ``law`` names in ``signals`` (default the current; ``"x0_plant"``: the model's initial state)."""
     names = getattr(law, "signals", ("i",))
-    unknown = [n for n in names if n not in _SIGNALS]
+    unknown = [n for n in names if n not in _SIGNALS and n != "x0_plant"]
     if unknown:
-        raise SpecError(f"a law asks for unknown trial signals {unknown}; valid: {sorted(_SIGNALS)}")
-    return {n: _SIGNALS[n](res) for n in names}
+        raise SpecError(f"a law asks for unknown trial signals {unknown}; valid: {sorted(_SIGNALS) + ['x0_plant']}")
+    z = {n: _SIGNALS[n](res) for n in names if n in _SIGNALS}
+    if "x0_plant" in names:
+        z["x0_plant"] = x0_plant()
+    return z
 
 
 def _failure(exc: Exception) -> str:
@@ -396,7 +419,7 @@ def run_trials(setup: TrialSetup, law: UpdateLaw, n_trials: int, *, rro_scale: f
             progress.advance()
         if j == n_trials - 1:
             break
-        z = _z(law, ts.response) if z_model is None else z_model(u)
+        z = _z(law, ts.response, lambda: setup.model_initial_state(rro_scale)) if z_model is None else z_model(u)
         t0 = time.perf_counter()
         try:
             up = law.update(ts.e_meas_tp, u, z)

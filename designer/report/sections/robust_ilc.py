@@ -52,11 +52,10 @@ def _norms_figure(study: RobustIlcStudy, spec: RobustIlcSpec):
 def nu_hat_drift(nu_hat_track: np.ndarray, nu_track: np.ndarray, ts_s: float) -> tuple[float, float, float]:
     """``(a, b, residual)``: the least-squares fit ``nu_hat - nu = a + b t`` over the trial and its largest residual.
 
-    The estimate subtracts the model ``P i`` simulated from rest, while every trial starts from the pre-rolled
-    loop state (:class:`~designer.simulation.trials.TrialSetup`, ``preroll_samples``): ``nu_hat`` then carries
-    the free response of the double integrator's initial position ``a`` [track] and velocity ``b`` [track/s].
-    ``T_d`` removes such a ramp (its double zero at DC), so the learned correction differs only in a start
-    transient; a residual far below ``nu`` shows that this is all that separates the estimate from ``nu``.
+    Every trial starts from the pre-rolled loop state (:class:`~designer.simulation.trials.TrialSetup`,
+    ``preroll_samples``); the estimate subtracts the model ``P i`` from the trial's initial plant state, so
+    ``a`` [track] and ``b`` [track/s] measure what is left of the rigid body's initial position and velocity
+    (zero up to rounding for an exact model); a ``P i`` simulated from rest would leave them in ``nu_hat``.
 
     Parameters
     ----------
@@ -84,15 +83,13 @@ def _nu_figure(study: RobustIlcStudy, nu_track: np.ndarray, ts_s: float):
     caption = "Repetitive disturbance only: l2 per trial and nu against its estimate (report Fig. 5.7)."
     if nu_only.nu_hat_track is not None:
         a, b, res = nu_hat_drift(nu_only.nu_hat_track, nu_track, ts_s)
+        worst = float(np.max(np.abs(np.asarray(nu_only.nu_hat_track) - nu_track)))
         ax[0, 1].plot(t[sel], nu_only.nu_hat_track[sel], "--", lw=1, label="nu_hat")
-        ax[0, 1].plot(t[sel], nu_only.nu_hat_track[sel] - a - b * t[sel], ":", lw=1.4, color="k",
-                      label="nu_hat - (a + b t)")
-        caption += (f" The estimate climbs away from nu: nu_hat - nu = a + b t over the whole trial, a = {a:.4g} "
-                    f"track, b = {b:.4g} track/s, largest residual {res:.2g} track (max |nu| "
-                    f"{np.max(np.abs(nu_track)):.3g} track). a and b are the position and velocity of the plant "
-                    f"at the trial start (the loop is pre-rolled) whose free response the law's model P i, "
-                    f"simulated from rest, leaves in nu_hat; T_d removes a ramp, so the learned correction differs "
-                    f"only in a transient at the trial start. Dotted: nu_hat with the ramp removed, on nu.")
+        caption += (f" The estimate m - P i, with P i simulated from the trial's initial plant state (the loop is "
+                    f"pre-rolled on nu), matches nu over the whole trial: max |nu_hat - nu| = {worst:.2g} track "
+                    f"(max |nu| {np.max(np.abs(nu_track)):.3g} track); a least-squares fit nu_hat - nu = a + b t "
+                    f"gives a = {a:.2g} track, b = {b:.2g} track/s (largest residual {res:.2g} track): no drift "
+                    f"of the initial position and velocity is left in the estimate.")
     ax[0, 1].set_xlabel("time [s]")
     ax[0, 1].set_ylabel("[track]")
     ax[0, 1].legend(fontsize=8)

@@ -41,7 +41,9 @@ so eq. 4.3 reads ``m_j = T_u u_j + T_d (nu + eta_j + n_j + P w_j)``, i.e.
 repeatable ``nu`` plus a zero-mean term. The minimum-mean-square estimate
 from ``j`` trials is the empirical mean ``nu_hat_j = (1/j) sum_i (m_i - P i_i)``
 (eq. 5.5 applied to ``nu``), computed from the measured position and the
-command with the plant model, no inverse needed. Substituting
+command with the plant model, no inverse needed (``P i`` simulated from the
+trial's initial plant state: trials that start from a pre-rolled loop carry
+its free response in ``m``). Substituting
 ``u_j = u_1 - (T_d/T_u) nu_hat`` (eq. 5.16; ``T_d/T_u = 1/(PA)``, the
 report's ``1/(PC)``) gives ``m_j = T_u u_1 + T_d (nu - nu_hat_j) + ...``: ``nu``
 is cancelled as ``nu_hat -> nu``. ``T_d/T_u`` is applied stably as ``L T_d``
@@ -104,8 +106,8 @@ class LoopModel(Protocol):
     def td(self, x: np.ndarray) -> np.ndarray:
         """``T_d x``: output disturbance to position including it [track]."""
 
-    def plant(self, i_a: np.ndarray) -> np.ndarray:
-        """``P i``: plant command [A] to position [track]."""
+    def plant(self, i_a: np.ndarray, x0_plant: np.ndarray | None = None) -> np.ndarray:
+        """``P i``: plant command [A] to position [track], from rest or from the plant state ``x0_plant``."""
 
 
 def learn(q: Noncausal, learning: Noncausal, e: np.ndarray) -> np.ndarray:
@@ -248,7 +250,8 @@ class DisturbanceEstimationLaw:
     td : callable
         ``x -> T_d x`` of the nominal model [track].
     plant : callable
-        ``i -> P i`` of the plant model [track].
+        ``(i, x0_plant) -> P i`` of the plant model from the initial plant state ``x0_plant`` (``None``:
+        rest) [track].
 
     Attributes
     ----------
@@ -257,7 +260,7 @@ class DisturbanceEstimationLaw:
     """
 
     solver_name = "disturbance_estimation"
-    signals = ("i", "m")
+    signals = ("i", "m", "x0_plant")
 
     def __init__(self, *, learning: Noncausal, q: Noncausal, td: Signal, plant: Signal):
         self.learning, self.q, self.td, self.plant = learning, q, td, plant
@@ -266,14 +269,31 @@ class DisturbanceEstimationLaw:
         self.nu_hat_track: np.ndarray | None = None
 
     def update(self, e_j: np.ndarray, u_j: np.ndarray, z_j: Mapping | None = None) -> LawStep:
-        """``u_1 - Q L T_d nu_hat_j`` with ``nu_hat_j = mean_i (m_i - P i_i)`` (``z_j`` gives ``m`` and ``i``)."""
+        """``u_1 - Q L T_d nu_hat_j`` with ``nu_hat_j = mean_i (m_i - P i_i)`` (``z_j`` gives ``m`` and ``i``).
+
+        ``P i_i`` starts from the trial's initial plant state ``z_j["x0_plant"]``
+        (absent or ``None``: rest): the free response of a pre-rolled plant
+        is in ``m_i`` and would otherwise stay in the estimate as a drift
+        ``a + b t`` (initial position and velocity of the rigid body).
+
+        Parameters
+        ----------
+        e_j : numpy.ndarray
+            Measured error of trial ``j`` [track] (unused: the law learns from ``m`` and ``i``).
+        u_j : numpy.ndarray
+            Loop input of trial ``j`` [track].
+        z_j : mapping
+            ``"m"`` [track], ``"i"`` [A] and optionally ``"x0_plant"`` of trial ``j``.
+        """
         t0 = time.perf_counter()
         if z_j is None or "m" not in z_j or "i" not in z_j:
             raise SpecError("the disturbance-estimation law needs the measured position 'm' and the current 'i' "
                             "of each trial in z_j")
         if self._u1 is None:
             self._u1 = np.array(u_j, float)
-        self.nu_hat_track = self._mean.add(z_j["m"] - self.plant(z_j["i"]))
+        x0 = z_j.get("x0_plant")
+        p_i = self.plant(z_j["i"]) if x0 is None else self.plant(z_j["i"], x0)
+        self.nu_hat_track = self._mean.add(z_j["m"] - p_i)
         corr = learn(self.q, self.learning, self.td(self.nu_hat_track))
         return LawStep(u_next=self._u1 - corr, solve_time_s=time.perf_counter() - t0)
 
