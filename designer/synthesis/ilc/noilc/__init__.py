@@ -21,6 +21,10 @@ law                        method                                      cost/tria
 :func:`dense_direct_update` lifted closed form (numpy), no constraints  O(N^3)
 =========================  ==========================================  ===========
 
+Limits against the first trial (:func:`limit_diagnosis`): whether the
+first trial lies within them and the smallest error any input within them
+gives on the model (:mod:`.feasibility`).
+
 Robust design (:func:`robust_noilc_design`): the change weight, an input
 weight on the learnt input ``u - u_1`` and a low-pass on the error chosen
 so that the update contracts on every plant case (:mod:`.contraction`);
@@ -36,7 +40,7 @@ table and its limits), :mod:`.model` (trial model), :mod:`.schur` and
 :mod:`.augmented` and :mod:`.problem` (the per-trial QP), :mod:`.riccati`
 (unconstrained law), :mod:`.ipm` (constrained law) with :mod:`.polish`,
 :mod:`.exact` (active-set rounds) and :mod:`.interior` (interior point),
-:mod:`.sparse_qp` (PIQP), :mod:`.dense` (lifted reference), :mod:`.trials`
+:mod:`.sparse_qp` (PIQP), :mod:`.feasibility`, :mod:`.dense` (lifted reference), :mod:`.trials`
 and :mod:`.law`, :mod:`.contraction` and :mod:`.robust` (robust design); the numba
 loops in :mod:`._kernels`, :mod:`._modal_kernels` and :mod:`._ipm_ops`.
 """
@@ -54,7 +58,7 @@ __all__ = [
     "NoilcUpdate", "KktResiduals",
     "RiccatiNoilc", "StructuredNoilc", "DenseNoilc", "dense_direct_update", "lifted_qp", "LiftedQp",
     "UpdateLaw", "NominalTrials", "nominal_trials", "noilc_law", "law_for_problem", "LearntInputLaw",
-    "solve_piqp", "PiqpSolution", "RobustNoilcDesign", "robust_noilc_design", "ContractionCertificate",
+    "solve_piqp", "PiqpSolution", "LimitDiagnosis", "limit_diagnosis", "RobustNoilcDesign", "robust_noilc_design", "ContractionCertificate",
 ]
 
 _LAZY = {
@@ -67,6 +71,7 @@ _LAZY = {
     "UpdateLaw": "trials", "NominalTrials": "trials", "nominal_trials": "trials",
     "noilc_law": "law", "law_for_problem": "law", "LearntInputLaw": "law",
     "solve_piqp": "sparse_qp", "PiqpSolution": "sparse_qp",
+    "LimitDiagnosis": "feasibility", "limit_diagnosis": "feasibility",
     "RobustNoilcDesign": "robust", "robust_noilc_design": "robust", "ContractionCertificate": "contraction",
 }
 

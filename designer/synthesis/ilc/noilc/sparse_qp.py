@@ -101,7 +101,7 @@ def _equalities(problem: NoilcProblem):
 
 
 def solve_piqp(problem: NoilcProblem, target: np.ndarray, u_j: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               settings: dict | None = None) -> PiqpSolution:
+               settings: dict | None = None, *, change_weight: float | None = None) -> PiqpSolution:
     """Solve one update's QP with PIQP on the sparse state-space form (module doc).
 
     Parameters
@@ -116,6 +116,9 @@ def solve_piqp(problem: NoilcProblem, target: np.ndarray, u_j: np.ndarray, lo: n
         Scaled bounds (``+-inf`` where absent).
     settings : dict, optional
         PIQP settings over :data:`PIQP_SETTINGS`.
+    change_weight : float, optional
+        Solve with this ``Ws`` and ``Wr = 0`` instead of the spec's weights
+        (the smallest-error problem of :mod:`.feasibility`).
 
     Raises
     ------
@@ -134,9 +137,10 @@ def solve_piqp(problem: NoilcProblem, target: np.ndarray, u_j: np.ndarray, lo: n
     base = np.arange(nn) * w
     p_diag = np.zeros(nz)
     p_diag[base + iy] = spec.error_weight
-    p_diag[base + iv] = problem.rho
+    p_diag[base + iv] = problem.rho if change_weight is None else change_weight
     c = np.zeros(nz)
-    c[base + iv] = spec.input_weight * np.asarray(u_j, float)
+    if change_weight is None:
+        c[base + iv] = spec.input_weight * np.asarray(u_j, float)
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     both = np.isfinite(lo) & np.isfinite(hi)
     mid = np.where(both, 0.5 * (np.where(both, lo, 0.0) + np.where(both, hi, 0.0)), 0.0)
