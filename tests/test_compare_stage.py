@@ -101,9 +101,6 @@ def test_zpet_ilc_numbers_are_the_ilc_stage_numbers(result):
         assert s["compare"][v]["deterministic"]["l2_tp"][0] == det["l2_tp"][0]
 
 
-@pytest.mark.xfail(reason="open: the constrained update is now solved and certified (KKT, gap <= 1e-6), but under "
-                          "limits at 90 % of the unconstrained peak current the QP's optimum leaves an error far "
-                          "above the first trial's on this loop; under investigation", strict=False)
 def test_noilc_error_norm_non_increasing_on_nominal_model(result):
     s = result.summary["compare"]
     for v in ("noilc", "noilc_constrained"):
@@ -120,8 +117,14 @@ def test_constrained_limits_respected_in_simulation(result):
     runs = result.outputs["noilc_compare"].data["deterministic"]
     r = runs["noilc_constrained"]
     assert r.completed
-    assert lim["current_max_a"] == pytest.approx(0.9 * runs["noilc"].i_peak_a.max(), rel=tol(1e-12))
-    assert r.i_peak_a[0] > lim["current_max_a"]  # trial 1 (ZPET input) exceeds: the limit binds
+    spec = result.problem.section("compare")
+    assert spec.current_limit_rule == "between"  # the main problem's rule: between trial 1 and the learned peak
+    free = runs["noilc"].i_peak_a
+    assert lim["current_max_a"] == pytest.approx(free[0] + spec.current_max_frac * (free[1:].max() - free[0]),
+                                                 rel=tol(1e-12))
+    assert free[0] < lim["current_max_a"] < free[1:].max()  # trial 1 (ZPET input) within, the learned peak beyond
+    assert r.i_peak_a[0] <= lim["current_max_a"] and result.summary["compare"]["noilc_constrained"][
+        "diagnosis"]["first_within_limits"]
     assert r.i_peak_a[1:].max() <= lim["current_max_a"] * (1 + tol(1e-6))
     assert r.di_max_a[1:].max() <= lim["current_step_max_a"] * (1 + tol(1e-6))
     assert s["kkt_worst"] <= tol(1e-6) and sum(s["n_active_last_update"].values()) > 0
@@ -220,3 +223,32 @@ def test_robust_design_without_weights_is_reported(result, monkeypatch):
     certs = {c.name: c for c in out.certificates}
     bad = certs["NOILC (robust): weights that contract on every stable perturbed plant"]
     assert not bad.passed and bad.role == "study"
+
+
+def test_limit_rule_validation():
+    """``current_limit_rule = 'between'`` places the limit between the first trial's peak (0) and the learned one (1)."""
+    from designer.simulation.compare import CompareSpec
+
+    with pytest.raises(SpecError, match="between the first trial's peak"):
+        CompareSpec(current_limit_rule="between", current_max_frac=1.2)
+    with pytest.raises(SpecError, match="current_limit_rule"):
+        load_problem(MAIN, ['compare.current_limit_rule="learned"'])
+    assert CompareSpec(current_limit_rule="between", current_max_frac=0.5, current_step_max_frac=0).current_max_frac
+
+
+def test_limits_excluding_the_first_trial_are_a_finding(result):
+    """Limits below the first trial's peak (rule 'peak', fraction 0.9, a user's choice): the section says so up front
+    with the numbers, the study check fails (a finding) and a terminal line names it."""
+    from designer.report.sections import compare_limits as cl
+
+    s = result.summary["compare"]
+    d = dict(s["noilc_constrained"]["diagnosis"])
+    assert d["first_within_limits"] and not cl.diagnosis_headline(s) and cl.exclusion_text(s) is None
+    assert f"{d['min_error_l2_tp']:.4g} TP" in cl.diagnosis_sentence(s)
+    d.update(current_max_a=0.9 * d["first_peak_current_a"], first_peak_over_limit=1 / 0.9, first_within_limits=False)
+    excluded = {"noilc_constrained": {"diagnosis": d}}
+    text = cl.exclusion_text(excluded).text
+    assert "exclude the first trial" in text and f"{d['first_peak_current_a'] * 1e3:.4g} mA" in text
+    cert, = cl.diagnosis_certificates(excluded)
+    assert not cert.passed and cert.role == "study" and cert.name == cl.CERTIFICATE
+    assert "exclude the first trial" in cl.diagnosis_headline(excluded)[0]

@@ -20,9 +20,14 @@ disturbance realisation per trial index. Variants (:mod:`.compare_spec`):
 ``noilc_constrained``, ``noilc_robust_constrained``
     The two with ``|i_k| <= i_max`` and ``|i_k - i_{k-1}| <= di_max``
     (:class:`~designer.synthesis.ilc.noilc.StructuredNoilc`); the limits are
-    ``[noilc].current_max_a`` / ``current_step_max_a`` if given, else
-    fractions (``[compare]``) of the unconstrained NOILC's largest ``|i|`` and
-    ``|di|`` over its deterministic trials (the same limits for both).
+    ``[noilc].current_max_a`` / ``current_step_max_a`` if given, else set by
+    ``[compare] current_limit_rule`` from the unconstrained NOILC's ``|i|`` and
+    ``|di|`` peaks over its deterministic trials: a fraction of the largest,
+    or a point between the first trial's and the largest learned one (the
+    same limits for both). Beside them, the limits diagnosis
+    (:mod:`~designer.synthesis.ilc.noilc.feasibility`): whether the first
+    trial lies within the limits, the smallest error any input within them
+    gives on the model and where the amplitude limit binds.
 
 Studies: deterministic (no disturbances) and noisy (the NSS profile) trials
 on the nominal plant, the noisy ones beside a reference without learning and
@@ -49,12 +54,13 @@ from designer.simulation.trial_run import ProgressTask, TrialRun
 from designer.simulation.trials import TrialSetup, run_trials
 from designer.synthesis.ilc import noilc
 from designer.synthesis.ilc.laws import HoldInputLaw, ZpetIlcLaw
+from designer.synthesis.ilc.noilc.feasibility import LimitDiagnosis, limit_diagnosis
 from designer.synthesis.ilc.noilc.robust import RobustNoilcDesign
 from designer.synthesis.ilc.noilc.spec import NoilcSpec
 from designer.synthesis.ilc.noilc.trials import UpdateLaw
 
 __all__ = ["VARIANTS", "RUN_STRIDE", "CompareSpec", "CurrentLimits", "CompareStudy", "compare_trials",
-           "compare_laws", "needs_robust_design", "learning_loops", "first_trial_error"]
+           "compare_laws", "needs_robust_design", "learning_loops", "first_trial_error", "diagnosis_record"]
 
 #: Trial-index stride between the disturbance-realisation sets of the noisy runs.
 RUN_STRIDE = 100_000
@@ -92,6 +98,9 @@ class CompareStudy:
         The robust weights and their certificate (``None`` without robust variants).
     robust_constrained_spec : NoilcSpec or None
         The constrained robust NOILC's settings.
+    diagnosis : LimitDiagnosis or None
+        The first trial against the constrained NOILC's current limits and the smallest error within them
+        (:func:`~designer.synthesis.ilc.noilc.feasibility.limit_diagnosis`; ``None`` without current limits).
     """
 
     spec: CompareSpec
@@ -107,6 +116,7 @@ class CompareStudy:
     model_states: int = 0
     robust_design: RobustNoilcDesign | None = None
     robust_constrained_spec: NoilcSpec | None = None
+    diagnosis: LimitDiagnosis | None = None
 
     def __post_init__(self):
         robust = {c: None if r is None else MappingProxyType(dict(r)) for c, r in self.robust.items()}
@@ -223,21 +233,47 @@ def first_trial_error(setup: TrialSetup) -> np.ndarray:
     return np.array(run_trials(setup, HoldInputLaw(), 1, rro_scale=0.0, nonrepeatable=False).first_error_tp)
 
 
+def _rule_limit(rule: str, frac: float, peaks: np.ndarray | None) -> float | None:
+    """A limit of ``[compare] current_limit_rule`` from the unconstrained NOILC's per-trial peaks (``None``: none)."""
+    if frac <= 0 or peaks is None:
+        return None
+    if rule == "peak":
+        return float(frac * np.max(peaks))
+    first, learned = float(peaks[0]), float(np.max(peaks[1:]))
+    return first + frac * (learned - first)
+
+
 def _limits(spec: CompareSpec, nspec: NoilcSpec, free: TrialRun | None) -> CurrentLimits:
-    """Limits from ``[noilc]`` if given, else fractions of the unconstrained NOILC's deterministic peaks."""
+    """Limits from ``[noilc]`` if given, else by ``[compare] current_limit_rule`` from the unconstrained NOILC's trials."""
     ref_i = float(np.max(free.i_peak_a)) if free is not None else None
     ref_di = float(np.max(free.di_max_a)) if free is not None else None
-    i_max = nspec.current_max_a if nspec.current_max_a is not None else (
-        spec.current_max_frac * ref_i if spec.current_max_frac > 0 else None)
-    di_max = nspec.current_step_max_a if nspec.current_step_max_a is not None else (
-        spec.current_step_max_frac * ref_di if spec.current_step_max_frac > 0 else None)
+    rule = spec.current_limit_rule
+    i_max = nspec.current_max_a if nspec.current_max_a is not None else _rule_limit(
+        rule, spec.current_max_frac, free.i_peak_a if free is not None else None)
+    di_max = nspec.current_step_max_a if nspec.current_step_max_a is not None else _rule_limit(
+        rule, spec.current_step_max_frac, free.di_max_a if free is not None else None)
+
+    def source(frac: float, what: str) -> str:
+        if rule == "peak":
+            return f"{frac:g} x unconstrained peak{what}"
+        return f"first trial's peak{what} + {frac:g} x (unconstrained learned - first)"
     return CurrentLimits(
         current_max_a=i_max, current_step_max_a=di_max, error_band_track=nspec.error_band_track,
         constraint_signal=spec.constraint_signal, reference_peak_current_a=ref_i, reference_max_current_step_a=ref_di,
         source_current_max=("noilc.current_max_a" if nspec.current_max_a is not None
-                            else f"{spec.current_max_frac:g} x unconstrained peak"),
+                            else source(spec.current_max_frac, "")),
         source_current_step_max=("noilc.current_step_max_a" if nspec.current_step_max_a is not None
-                                 else f"{spec.current_step_max_frac:g} x unconstrained peak step"))
+                                 else source(spec.current_step_max_frac, " step")))
+
+
+def _diagnosis(laws: _Laws, setup: TrialSetup) -> LimitDiagnosis | None:
+    """The first trial against the constrained NOILC's limits and the smallest error within them."""
+    spec = laws.specs.get("noilc_constrained")
+    if spec is None or (spec.current_max_a is None and spec.current_step_max_a is None):
+        return None
+    first = run_trials(setup, HoldInputLaw(), 1, rro_scale=0.0, nonrepeatable=False)
+    return limit_diagnosis(laws.problem("noilc_constrained", spec), first.first_error_tp, setup.u1_track,
+                           first.i_last_a, setup.y_d_track, setup.sim.ts_s)
 
 
 @dataclass
@@ -258,14 +294,18 @@ class _Laws:
     _models: dict = field(default_factory=dict)
     _problems: dict = field(default_factory=dict)
 
-    def law(self, key: str, spec: NoilcSpec, u_ref: np.ndarray | None = None) -> UpdateLaw:
-        """A fresh law of ``spec`` on the shared trial model (its problem built on first use under ``key``)."""
+    def problem(self, key: str, spec: NoilcSpec) -> noilc.NoilcProblem:
+        """The problem of ``spec`` on the shared trial model (built on first use under ``key``)."""
         if key not in self._problems:
             z = (spec.constraint_output,)
             if z not in self._models:
                 self._models[z] = noilc.TrialModel.from_loop(self.loop, int(self.setup.y_d_track.size), z=z)
             self._problems[key] = noilc.noilc_problem(self._models[z], spec, band_mask=self.setup.writing_mask)
-        return noilc.law_for_problem(self._problems[key], u_ref=u_ref)
+        return self._problems[key]
+
+    def law(self, key: str, spec: NoilcSpec, u_ref: np.ndarray | None = None) -> UpdateLaw:
+        """A fresh law of ``spec`` on the shared trial model (its problem built on first use under ``key``)."""
+        return noilc.law_for_problem(self.problem(key, spec), u_ref=u_ref)
 
     def make(self, v: str) -> UpdateLaw:
         if v == "zpet_ilc":
@@ -358,12 +398,13 @@ def compare_laws(spec: CompareSpec, setup: TrialSetup, *, nspec: NoilcSpec, plan
     det_vars = _deterministic_variants(spec, nspec)
     det = {v: run_trials(setup, laws.make(v), spec.trials, rro_scale=0.0, nonrepeatable=False, label=v,
                          progress=progress) for v in det_vars if v not in CONSTRAINED}
-    limits = None
+    limits, diagnosis = None, None
     if any(v in CONSTRAINED for v in spec.all_variants):
         limits = _limits(spec, nspec, det.get("noilc"))
         laws.specs["noilc_constrained"] = limits.spec_for(nspec)
         if robust_design is not None:
             laws.specs["noilc_robust_constrained"] = limits.spec_for(robust_design.spec)
+        diagnosis = _diagnosis(laws, setup)
         for v in (v for v in det_vars if v in CONSTRAINED):
             det[v] = run_trials(setup, laws.make(v), spec.trials, rro_scale=0.0, nonrepeatable=False, label=v,
                                 progress=progress, **laws.options(v, catch))
@@ -380,4 +421,27 @@ def compare_laws(spec: CompareSpec, setup: TrialSetup, *, nspec: NoilcSpec, plan
                         limits=limits, deterministic=det, noisy=noisy, reference=tuple(ref_runs), robust=robust,
                         case_ids=tuple(c.case_id for c in plant_cases), n_samples=int(setup.y_d_track.size),
                         model_states=int(loop.n_states), robust_design=robust_design,
-                        robust_constrained_spec=laws.specs.get("noilc_robust_constrained"))
+                        robust_constrained_spec=laws.specs.get("noilc_robust_constrained"), diagnosis=diagnosis)
+
+
+def diagnosis_record(study: CompareStudy) -> dict | None:
+    """The ``compare.noilc_constrained.diagnosis`` summary keys (``None`` without current limits).
+
+    :meth:`~designer.synthesis.ilc.noilc.feasibility.LimitDiagnosis.to_dict`
+    and whether the constrained trials attain the smallest error:
+    ``final_l2_tp`` (last deterministic trial) and ``final_over_min_error``.
+
+    Parameters
+    ----------
+    study : CompareStudy
+        The runs.
+    """
+    d = study.diagnosis
+    if d is None:
+        return None
+    rec = d.to_dict()
+    run = study.deterministic.get("noilc_constrained")
+    final = float(run.l2_tp[-1]) if run is not None else None
+    rec["final_l2_tp"] = final
+    rec["final_over_min_error"] = (final / d.min_error_l2_tp if final is not None and d.min_error_l2_tp else None)
+    return rec

@@ -69,12 +69,20 @@ class CompareSpec:
     variants: tuple[str, ...] = param(_DETERMINISTIC, doc="laws of the deterministic comparison")
     noisy_variants: tuple[str, ...] = param(_QUICK, doc="laws of the noisy comparison")
     robust_variants: tuple[str, ...] = param(_QUICK, doc="laws of the robustness study")
-    current_max_frac: float = param(0.9, doc="constrained NOILC: |i| limit as a fraction of the unconstrained "
-                                             "NOILC's largest |i| (unless noilc.current_max_a is set); 0: none",
-                                    min=0)
-    current_step_max_frac: float = param(0.9, doc="constrained NOILC: |i_k - i_(k-1)| limit as a fraction of the "
-                                                  "unconstrained NOILC's largest step (unless "
-                                                  "noilc.current_step_max_a is set); 0: none", min=0)
+    current_limit_rule: Literal["peak", "between"] = param(
+        "peak", doc="how current_max_frac / current_step_max_frac set the limits (unless noilc.current_max_a / "
+                    "current_step_max_a are given): 'peak': the fraction x the unconstrained NOILC's largest |i| "
+                    "(|di|) over its deterministic trials, the first included (below 1 the limit can exclude the "
+                    "first trial: no input within it keeps the first trial's error); 'between': the first trial's "
+                    "peak + the fraction x (the unconstrained NOILC's largest learned peak - the first trial's), "
+                    "the fraction in (0, 1): the limits contain the first trial and bind in learning, so the "
+                    "constrained error is monotone on the nominal model",
+        choices=("peak", "between"))
+    current_max_frac: float = param(0.9, doc="constrained NOILC: the |i| limit's fraction (current_limit_rule; "
+                                             "unless noilc.current_max_a is set); 0: none", min=0)
+    current_step_max_frac: float = param(0.9, doc="constrained NOILC: the |i_k - i_(k-1)| limit's fraction "
+                                                  "(current_limit_rule; unless noilc.current_step_max_a is set); "
+                                                  "0: none", min=0)
     constraint_signal: Literal["measured", "model"] = param(
         "measured", doc="current handed to the constrained update: the measured current of the last trial, or the "
                         "nominal model's noise-free current of its input (the same without disturbances)",
@@ -93,6 +101,13 @@ class CompareSpec:
                 raise SpecError("a variant is listed twice", key=key)
         if not self.variants:
             raise SpecError("at least one variant is needed", key="variants")
+        if self.current_limit_rule == "between":
+            for key in ("current_max_frac", "current_step_max_frac"):
+                frac = getattr(self, key)
+                if frac != 0 and not 0 < frac < 1:
+                    raise SpecError(f"{key} = {frac:g}: with current_limit_rule = 'between' the fraction places the "
+                                    f"limit between the first trial's peak (0) and the unconstrained NOILC's learned "
+                                    f"peak (1); valid: 0 < {key} < 1, or 0 for no limit", key=key)
         if self.noisy_trials and self.final_trials > self.noisy_trials:
             raise SpecError(f"final_trials = {self.final_trials} exceeds noisy_trials = {self.noisy_trials}",
                             key="final_trials")

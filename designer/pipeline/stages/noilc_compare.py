@@ -20,8 +20,8 @@ from designer.pipeline.context import RunContext
 from designer.pipeline.outputs import StageOutput
 from designer.report.blocks import Certificate, ReportSection
 from designer.report.sections import compare as section
-from designer.simulation.compare import (compare_laws, compare_trials, first_trial_error, learning_loops,
-                                         needs_robust_design)
+from designer.simulation.compare import (compare_laws, compare_trials, diagnosis_record, first_trial_error,
+                                         learning_loops, needs_robust_design)
 from designer.simulation.compare_metrics import metrics, timings
 from designer.simulation.compare_spec import without_robust
 from designer.synthesis.ilc.noilc.robust import robust_noilc_design
@@ -56,6 +56,9 @@ def run(ctx: RunContext) -> StageOutput:
                      if robust is not None else None)
     summary = metrics(study, labels=section.LABEL, zpet_q_betas=ctx.output("ilc").summary["ilc"]["q"]["betas"],
                       robust_ilc_reference_l2_tp=robust_ref_l2)
+    diagnosis = diagnosis_record(study)
+    if diagnosis is not None and "noilc_constrained" in summary:
+        summary["noilc_constrained"]["diagnosis"] = diagnosis
     for c in failed:
         summary["noilc_robust"] = {"status": "infeasible", "message": c.note}
     times = timings(study)

@@ -14,6 +14,8 @@ import numpy as np
 
 from designer.report.blocks import Certificate, Table, Text
 from designer.report.figures import figure, to_block
+from designer.report.sections.compare_limits import (diagnosis_certificates, diagnosis_headline, diagnosis_sentence,
+                                                      exclusion_text)
 from designer.simulation.compare import VARIANTS, CompareStudy
 from designer.simulation.compare_metrics import LIMIT_RTOL, limit_start, monotone
 from designer.simulation.compare_spec import CONSTRAINED
@@ -295,12 +297,16 @@ def blocks(study: CompareStudy, summary: Mapping, timings: Mapping, robust_ref_l
     robust_ref_l2 : float, optional
         The chapter-5 study's reference l2 [TP].
     """
-    out = [_text(study, robust_ref_l2), _l2_figure(study, summary), _current_figure(study)]
+    excl = exclusion_text(summary)
+    out = ([excl] if excl is not None else []) + [_text(study, robust_ref_l2), _l2_figure(study, summary),
+                                                  _current_figure(study)]
     if study.robust:
         out.append(_robust_figure(study))
     out += [_norms_table(study, summary), _cost_table(summary, timings)]
     if study.robust_design is not None:
         out.append(_design_table(study, summary))
+    if diagnosis_sentence(summary):
+        out.append(Text(diagnosis_sentence(summary).strip()))
     for v in (v for v in CONSTRAINED if study.limits is not None and v in summary):
         out.append(_constrained_table(study, v, summary[v]))
     if study.robust:
@@ -367,7 +373,7 @@ def certificates(study: CompareStudy, summary: Mapping) -> list[Certificate]:
     summary : Mapping
         Their metrics.
     """
-    certs = _descent_certificates(study)
+    certs = _descent_certificates(study) + diagnosis_certificates(summary)
     if study.robust_design is not None:
         cert = study.robust_design.certificate
         certs.append(Certificate(
@@ -401,7 +407,7 @@ def headline(study: CompareStudy, summary: Mapping) -> list[str]:
     """
     head = ", ".join(f"{v} {summary[v]['deterministic']['final_l2_tp']:.3g}" for v in VARIANTS
                      if v in summary and "deterministic" in summary[v])
-    lines = [f"ILC comparison: deterministic final l2 [TP] {head}"]
+    lines = diagnosis_headline(summary) + [f"ILC comparison: deterministic final l2 [TP] {head}"]
     if study.robust:
         ok = {v: [rc[v] for rc in study.robust.values() if rc is not None] for v in study.robust_variants}
         lines.append("ILC comparison: converging on the stable perturbed plants " + ", ".join(
