@@ -22,7 +22,7 @@ def _diag(summary: Mapping) -> Mapping | None:
 
 
 def _ms(ranges: list, most: int = 4) -> str:
-    txt = ", ".join(f"{a * 1e3:.4g}-{b * 1e3:.4g}" for a, b in ranges[:most])
+    txt = ", ".join(f"{a * 1e3:.4g}" if b == a else f"{a * 1e3:.4g}-{b * 1e3:.4g}" for a, b in ranges[:most])
     return f"{txt}{' ...' if len(ranges) > most else ''} ms ({len(ranges)} range{'s' if len(ranges) != 1 else ''})"
 
 
