@@ -58,7 +58,8 @@ def test_smallest_error_within_the_limits_matches_the_lifted_qp(case, frac):
         assert d.min_error_l2_tp <= d.first_l2_tp and not d.exceed_ranges_s
     else:  # the limit excludes the first trial: it binds at the optimum, where the first trial exceeds it
         assert d.exceed_ranges_s and d.binding_samples > 0
-        assert d.status == "PIQP_SOLVED" and sum(d.binding_phases.values()) == pytest.approx(1.0)
+        assert "optimal" in d.status and sum(d.binding_phases.values()) == pytest.approx(1.0)
+    assert d.min_error_kkt <= tol(1e-6)
 
 
 def test_reference_phases_and_ranges():

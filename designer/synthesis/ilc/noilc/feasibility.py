@@ -11,13 +11,14 @@ the smallest error within the limits,
 
 (the update's QP with the change and input weights at 0): a lower bound for
 the error of every trial whose input respects the limits on the model. It is
-solved by PIQP on the sparse state-space form (:func:`.sparse_qp.solve_piqp`)
-with the change weight at :data:`MIN_ERROR_CHANGE_WEIGHT` instead of 0 (on the
-singular Hessian of ``Ws = 0`` its interior point needs hundreds of
-iterations): the input found respects the limits, so its error is attained,
-and it exceeds ``E_min`` by at most ``Ws ||v_0||^2`` (``v_0`` the
-smallest-norm minimiser of the ``Ws = 0`` problem; ``Ws ||v||^2`` of the
-solution is reported beside it). Where the amplitude limit binds at that optimum, and where the
+solved by the structured law (:class:`.ipm.StructuredNoilc`, with its PIQP
+fallback if the problem's spec asks for it) with the change weight at
+:data:`MIN_ERROR_CHANGE_WEIGHT` instead of 0 (the QP needs a strictly convex
+Hessian), and certified by its KKT residuals: the input found respects the
+limits, so its error is attained, and it exceeds ``E_min`` by at most
+``Ws ||v_0||^2`` (``v_0`` the smallest-norm minimiser of the ``Ws = 0``
+problem; ``Ws ||v||^2`` of the solution is reported beside it). Where the
+amplitude limit binds at that optimum, and where the
 first trial exceeds it, are given as time ranges with the phase of the
 reference ``y_d`` there (:func:`reference_phases`).
 """
@@ -25,14 +26,14 @@ reference ``y_d`` there (:func:`reference_phases`).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 
 import numpy as np
 
 from designer.errors import InfeasibleDesignError, SolverError
+from designer.synthesis.ilc.noilc.ipm import StructuredNoilc
 from designer.synthesis.ilc.noilc.problem import NoilcProblem
-from designer.synthesis.ilc.noilc.sparse_qp import solve_piqp
 
 __all__ = ["PHASES", "LimitDiagnosis", "limit_diagnosis", "reference_phases", "sample_ranges"]
 
@@ -117,7 +118,9 @@ class LimitDiagnosis:
     min_error_change_term : float or None
         ``Ws ||v||^2`` of that solution (``Ws`` = :data:`MIN_ERROR_CHANGE_WEIGHT`) [TP^2].
     status : str
-        PIQP's status on the smallest-error QP (or the error that stopped it).
+        The solver and its status on the smallest-error QP (or the error that stopped it).
+    min_error_kkt : float or None
+        Worst KKT residual of that solution (:class:`~.result.KktResiduals`).
     exceed_ranges_s : tuple of (float, float)
         Where the first trial exceeds the amplitude limit [s].
     exceed_phases : Mapping
@@ -139,6 +142,7 @@ class LimitDiagnosis:
     min_error_l2_tp: float | None
     status: str
     min_error_change_term: float | None = None
+    min_error_kkt: float | None = None
     exceed_ranges_s: tuple[tuple[float, float], ...] = ()
     exceed_phases: Mapping[str, float] = field(default_factory=dict)
     binding_ranges_s: tuple[tuple[float, float], ...] = ()
@@ -159,7 +163,8 @@ class LimitDiagnosis:
                                           if self.current_step_max_a else None),
                 "first_within_limits": self.first_within_limits, "first_l2_tp": self.first_l2_tp,
                 "min_error_l2_tp": self.min_error_l2_tp, "min_error_change_weight": MIN_ERROR_CHANGE_WEIGHT,
-                "min_error_change_term": self.min_error_change_term, "status": self.status,
+                "min_error_change_term": self.min_error_change_term, "min_error_kkt": self.min_error_kkt,
+                "status": self.status,
                 "exceed_ranges_s": [list(r) for r in self.exceed_ranges_s], "exceed_phases": dict(self.exceed_phases),
                 "binding_ranges_s": [list(r) for r in self.binding_ranges_s],
                 "binding_phases": dict(self.binding_phases), "binding_samples": self.binding_samples}
@@ -197,26 +202,20 @@ def limit_diagnosis(problem: NoilcProblem, e_1: np.ndarray, u_1: np.ndarray, i_1
     phases = reference_phases(y_d_track)
     exceed = np.abs(i_1) > i_max if i_max is not None else np.zeros(i_1.size, bool)
     target = problem.target(e_1)
-    lo, hi = problem.bounds(e_1, {"i": i_1})
+    smallest = NoilcProblem(model=problem.model, spec=replace(problem.spec, change_weight=MIN_ERROR_CHANGE_WEIGHT,
+                                                              input_weight=0.0),
+                            limits=problem.limits, band=problem.band, error_filter=problem.error_filter)
+    common = dict(first_peak_current_a=peak, first_max_step_a=step, current_max_a=i_max, current_step_max_a=di_max,
+                  first_within_limits=within, first_l2_tp=float(np.linalg.norm(target)),
+                  exceed_ranges_s=sample_ranges(exceed, ts_s, gap_samples), exceed_phases=_phase_shares(exceed, phases))
     try:
-        sol = solve_piqp(problem, target, u_1, lo, hi, change_weight=MIN_ERROR_CHANGE_WEIGHT)
+        up = StructuredNoilc(smallest).update(e_1, u_1, {"i": i_1})
     except (SolverError, InfeasibleDesignError) as exc:
-        return LimitDiagnosis(first_peak_current_a=peak, first_max_step_a=step, current_max_a=i_max,
-                              current_step_max_a=di_max, first_within_limits=within,
-                              first_l2_tp=float(np.linalg.norm(target)), min_error_l2_tp=None, status=str(exc)[:200],
-                              exceed_ranges_s=sample_ranges(exceed, ts_s, gap_samples),
-                              exceed_phases=_phase_shares(exceed, phases))
-    rows = problem.apply(sol.du)
-    e_min = target - rows[:, 0]
-    bind = np.zeros(i_1.size, bool)
-    if i_max is not None:
-        r = next(k for k, row in enumerate(problem.rows) if row.kind == "amplitude" and row.output == "i")
-        bind = np.abs(i_1 / i_max + rows[:, 1 + r]) >= 1.0 - BIND_RTOL
-    return LimitDiagnosis(first_peak_current_a=peak, first_max_step_a=step, current_max_a=i_max,
-                          current_step_max_a=di_max, first_within_limits=within,
-                          first_l2_tp=float(np.linalg.norm(target)), min_error_l2_tp=float(np.linalg.norm(e_min)),
-                          status=sol.status, min_error_change_term=MIN_ERROR_CHANGE_WEIGHT * float(sol.du @ sol.du),
-                          exceed_ranges_s=sample_ranges(exceed, ts_s, gap_samples),
-                          exceed_phases=_phase_shares(exceed, phases),
-                          binding_ranges_s=sample_ranges(bind, ts_s, gap_samples),
-                          binding_phases=_phase_shares(bind, phases), binding_samples=int(np.sum(bind)))
+        return LimitDiagnosis(min_error_l2_tp=None, status=str(exc)[:200], **common)
+    e_min = target - smallest.apply(up.du)[:, 0]
+    bind = (np.abs(up.z_pred["i"]) >= (1.0 - BIND_RTOL) * i_max if i_max is not None
+            else np.zeros(i_1.size, bool))
+    return LimitDiagnosis(min_error_l2_tp=float(np.linalg.norm(e_min)), status=f"{up.solver}: {up.status}",
+                          min_error_change_term=MIN_ERROR_CHANGE_WEIGHT * float(up.du @ up.du),
+                          min_error_kkt=float(up.kkt.worst), binding_ranges_s=sample_ranges(bind, ts_s, gap_samples),
+                          binding_phases=_phase_shares(bind, phases), binding_samples=int(np.sum(bind)), **common)
