@@ -145,7 +145,7 @@ def test_numbers_in_report_and_summary_json(result, tmp_path):
         assert f"{final:.4g}" in md, v
     assert f"{s['compare']['noilc']['noisy']['noise_amplification']:.3g}" in md
     for fig in ("compare_l2", "compare_current", "compare_robust"):
-        assert (out / "figures" / f"{fig}.png").is_file()
+        assert (out / "figures" / f"{fig}.svg").is_file()
     t = json.loads((out / "noilc_compare_timings.json").read_text())
     assert t["noilc"]["updates"] == 4 and t["noilc"]["update_ms_median"] > 0
 
