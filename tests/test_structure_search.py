@@ -163,6 +163,26 @@ def test_envelope_and_delta_bounds_hold(plant, grid):
             assert np.all(delta_upper_bound(grid, list(ranges.values()), [1, 3]) >= d - 1e-12)
 
 
+def test_envelope_holds_where_the_discrete_notch_is_not_monotone_in_x():
+    """A wide x range (up to 0.9): the matched notch's phase between the ends leaves the corners' envelope.
+
+    Random interior points of the box stay inside the lattice envelope; the
+    corners-only envelope (``n_x = 2``) is left by more than its 3 degree widening.
+    """
+    rng = np.random.default_rng(5)
+    th = np.linspace(0.01, 0.999 * np.pi, 3000)
+    zb, xb, cb = (0.001, 0.1), (0.001, 0.9), (0.95, 1.05)
+    env, corners = notch_range(th, 5000.0, zb, xb, cb, TS), notch_range(th, 5000.0, zb, xb, cb, TS, n_x=2)
+    z = np.exp(rng.uniform(*np.log(zb), 4000))
+    x = np.exp(rng.uniform(np.log(xb[0]), np.log(xb[1]), 4000))
+    keep = x >= z
+    g = notch_response(th, (5000.0 * rng.uniform(*cb, 4000))[keep, None], z[keep, None], x[keep, None], TS)
+    ph, mg = np.angle(g), np.abs(g)
+    assert np.all(ph >= env.ph_lo) and np.all(ph <= env.ph_hi)
+    assert np.all(mg >= env.mag_lo) and np.all(mg <= env.mag_hi)
+    assert max(np.max(ph - corners.ph_hi), np.max(corners.ph_lo - ph)) > 0.01
+
+
 # --------------------------------------------------------------------- search
 def _spec(**kw):
     base = dict(candidate_modes_hz=(4100.0, 5000.0, 8200.0, 12300.0), q_families=("binomial3",),

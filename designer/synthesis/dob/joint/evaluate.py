@@ -242,14 +242,16 @@ class NotchRange:
 
 
 def notch_range(theta: ArrayLike, f_mode_hz: float, zeta_box: tuple[float, float], x_box: tuple[float, float],
-                centre_box: tuple[float, float], ts_s: float, n_x: int = 2, n_z: int = 2, n_c: int = 9,
+                centre_box: tuple[float, float], ts_s: float, n_x: int = 9, n_z: int = 2, n_c: int = 9,
                 safety_mag: float = 0.03, safety_deg: float = 3.0, chunk: int = 32) -> NotchRange:
     """Envelope of ``G_s,i(e^{j theta})`` over ``zeta in zeta_box``, ``x in x_box``, ``centre in centre_box``.
 
-    The magnitude and phase of a notch are monotone in ``x`` and ``zeta`` (eq. 3.23:
-    ``|G|^2 = (1 + zeta^2 t^2) / (1 + x^2 t^2)`` and phase ``-+(atan x t - atan zeta t)``
-    with ``t = 2 r / |1 - r^2|``, ``r = w / w_0``), so the box corners give their
-    extremes for a fixed centre. A free centre is sampled with a step of at most
+    The continuous notch's magnitude and phase are monotone in ``x`` and ``zeta``
+    (eq. 3.23: ``|G|^2 = (1 + zeta^2 t^2) / (1 + x^2 t^2)`` and phase
+    ``-+(atan x t - atan zeta t)`` with ``t = 2 r / |1 - r^2|``, ``r = w / w_0``);
+    the matched discrete notch is not monotone in ``x`` when ``x`` is large (its
+    phase between the ends of a wide ``x`` range leaves the corners' envelope), so
+    ``x`` is sampled on a log lattice and ``zeta`` at its ends. A free centre is sampled with a step of at most
     half the smallest numerator damping (relative), which resolves the deepest
     dip (its width is ``zeta``; the phase features are ``sqrt(x zeta)`` wide),
     and every extreme is widened by ``safety_mag`` (relative) and
@@ -267,9 +269,10 @@ def notch_range(theta: ArrayLike, f_mode_hz: float, zeta_box: tuple[float, float
     ts_s : float
         Sample time [s].
     n_x, n_z, n_c : int
-        Samples per range. ``n_x = n_z = 2``: the ends, enough by monotonicity
-        in ``x`` and ``zeta`` (the tests check interior points against the
-        envelope); ``n_c`` is a minimum, raised to resolve the dips.
+        Samples per range (log spaced; 2: the ends). ``zeta`` at its ends (monotone);
+        ``x`` on a lattice (not monotone, see above; the tests check random
+        interior points of wide boxes against the envelope); ``n_c`` is a
+        minimum, raised to resolve the dips.
     safety_mag, safety_deg : float
         Widening of the envelope.
     chunk : int
