@@ -262,8 +262,8 @@ def test_nss_report_has_no_nan_and_vector_figures(nss_report):
     assert len(html) < 4_000_000
     for name in ("dob_nyquist", "dob_gang_of_four"):
         assert (nss_report.parent / "figures" / f"{name}.svg").is_file()
-    # the climbing disturbance estimate of the robust-ILC section is the pre-rolled plant's free response
-    m = re.search(r"largest residual ([0-9.e+-]+) track \(max \|nu\| ([0-9.e+-]+) track\)", html)
+    # the robust-ILC section's disturbance estimate matches nu on the pre-rolled trials
+    m = re.search(r"max \|nu_hat - nu\| = ([0-9.e+-]+) track \(max \|nu\| ([0-9.e+-]+) track\)", html)
     assert m is not None and float(m.group(1)) < 1e-3 * float(m.group(2))
 
 
