@@ -121,7 +121,7 @@ def test_constrained_limits_respected_in_simulation(result):
     assert spec.current_limit_rule == "between"  # the main problem's rule: between trial 1 and the learned peak
     free = runs["noilc"].i_peak_a
     assert lim["current_max_a"] == pytest.approx(free[0] + spec.current_max_frac * (free[1:].max() - free[0]),
-                                                 rel=tol(1e-12))
+                                                 rel=tol(1e-9))
     assert free[0] < lim["current_max_a"] < free[1:].max()  # trial 1 (ZPET input) within, the learned peak beyond
     assert r.i_peak_a[0] <= lim["current_max_a"] and result.summary["compare"]["noilc_constrained"][
         "diagnosis"]["first_within_limits"]

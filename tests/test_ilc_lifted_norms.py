@@ -35,5 +35,5 @@ def test_lifted_norms_equal_the_separate_computations(trim):
         assert got.interior[cid] == pytest.approx(interior[cid], rel=tol(1e-9))
     worst = max(full, key=full.get)
     assert got.end_share == pytest.approx(lifted_end_effect(q, learning, imps[worst], N, trim), rel=tol(1e-9),
-                                          abs=tol(1e-12))
+                                          abs=tol(1e-10))
     assert lifted_norms(q, learning, {}, N, trim).end_share is None

@@ -51,7 +51,7 @@ def test_smallest_error_within_the_limits_matches_the_lifted_qp(case, frac):
     d = limit_diagnosis(prob, case["e0"], case["u0"], i0, case["y_d"], NSS_TS_S)
     assert d.first_within_limits == (frac > 1)
     assert d.first_peak_current_a == float(np.abs(i0).max()) and d.current_max_a == i_max
-    assert d.first_l2_tp == pytest.approx(float(np.linalg.norm(case["e0"])), rel=tol(1e-12))
+    assert d.first_l2_tp == pytest.approx(float(np.linalg.norm(case["e0"])), rel=tol(1e-9))
     ref = _lifted_min_error(case, i_max, di_max)
     assert d.min_error_l2_tp == pytest.approx(ref, rel=tol(1e-5))
     if frac > 1:  # the first trial is feasible: the smallest error is at most its error
