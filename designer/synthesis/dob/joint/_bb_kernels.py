@@ -31,7 +31,7 @@ import math
 import numpy as np
 from numba import njit
 
-from designer.synthesis.dob.joint._kernels import _far, _horner, _near, _q, _wrap
+from designer.synthesis.dob.joint._kernels import _near, _sdob_proof
 
 __all__ = ["notch_envelope", "leaf_top"]
 
@@ -160,33 +160,6 @@ def notch_envelope(theta, f_mode, ts, zl, zh, xl, xh, cl, ch, n_max):  # pragma:
         mlo[jt], mhi[jt] = math.exp(a - _FLOOR_LOG), math.exp(b + _FLOOR_LOG)
         plo[jt], phi[jt] = p - _FLOOR_RAD, q + _FLOOR_RAD
     return mlo, mhi, plo, phi
-
-
-@njit(cache=True, nogil=True)
-def _sdob_proof(k, fa, fb, wn, mt, lo, hi, plo, phi, num, den, u_peak, g_peak, s):
-    """The ``|S_DOB|`` proof of :func:`designer.synthesis.dob.joint._kernels._interval_infeasible` alone."""
-    v_lo, v_hi = wn[k] / fb, wn[k] / fa
-    q1, q2 = _q(num, den, v_lo), _q(num, den, v_hi)
-    m1, m2 = abs(q1), abs(q2)
-    qlo, qhi = min(m1, m2), max(m1, m2)
-    if v_lo * v_lo <= u_peak <= v_hi * v_hi:
-        qhi = math.sqrt(g_peak)
-    if s <= 0.0 or qlo <= 0.0:
-        return False
-    n1, n2 = _horner(num, complex(0.0, v_lo)), _horner(num, complex(0.0, v_hi))
-    d1, d2 = _horner(den, complex(0.0, v_lo)), _horner(den, complex(0.0, v_hi))
-    an1 = math.atan2(n1.imag, n1.real)
-    an2 = an1 + _wrap(math.atan2(n2.imag, n2.real) - an1)
-    ad1 = math.atan2(d1.imag, d1.real)
-    ad2 = ad1 + _wrap(math.atan2(d2.imag, d2.real) - ad1)
-    amin, amax = an1 - ad2 - mt[k], an2 - ad1 - mt[k]
-    lhs = _near(qlo, qhi, amin, amax)
-    if lhs <= 0.0 or amax < amin:
-        return False
-    w0 = q1 * complex(math.cos(mt[k]), -math.sin(mt[k]))
-    c0 = 1.0 - 1.0 / w0
-    dc = (1.0 / qlo - 1.0 / qhi) + (amax - amin) / qlo
-    return lhs > s * qhi * (_far(c0, lo[k], hi[k], plo[k], phi[k]) + dc)
 
 
 @njit(cache=True, nogil=True)

@@ -193,12 +193,26 @@ def _far(c, lo, hi, plo, phi):
 def _interval_infeasible(k, fa, fb, wn, mt, lo, hi, plo, phi, num, den, u_peak, g_peak, b, s):
     v_lo, v_hi = wn[k] / fb, wn[k] / fa
     q1, q2 = _q(num, den, v_lo), _q(num, den, v_hi)
+    if min(abs(q1), abs(q2)) * _near(lo[k], hi[k], plo[k], phi[k]) > b:
+        return True
+    return _sdob_interval(k, v_lo, v_hi, q1, q2, mt, lo, hi, plo, phi, num, den, u_peak, g_peak, s)
+
+
+@njit(cache=True, nogil=True)
+def _sdob_proof(k, fa, fb, wn, mt, lo, hi, plo, phi, num, den, u_peak, g_peak, s):
+    """Whether no cutoff in ``[fa, fb]`` meets ``|S_DOB| <= 1/s`` at point ``k`` (the second proof alone)."""
+    v_lo, v_hi = wn[k] / fb, wn[k] / fa
+    return _sdob_interval(k, v_lo, v_hi, _q(num, den, v_lo), _q(num, den, v_hi), mt, lo, hi, plo, phi, num, den,
+                          u_peak, g_peak, s)
+
+
+@njit(cache=True, nogil=True)
+def _sdob_interval(k, v_lo, v_hi, q1, q2, mt, lo, hi, plo, phi, num, den, u_peak, g_peak, s):
+    """:func:`_sdob_proof` with ``v = w_k / f`` at the interval's ends and ``Q`` there given."""
     m1, m2 = abs(q1), abs(q2)
     qlo, qhi = min(m1, m2), max(m1, m2)
     if v_lo * v_lo <= u_peak <= v_hi * v_hi:
         qhi = math.sqrt(g_peak)
-    if qlo * _near(lo[k], hi[k], plo[k], phi[k]) > b:
-        return True
     if s <= 0.0 or qlo <= 0.0:
         return False
     # arg N and arg D both increase with v (Hurwitz): arg Q over the interval lies within these ends
@@ -210,9 +224,7 @@ def _interval_infeasible(k, fa, fb, wn, mt, lo, hi, plo, phi, num, den, u_peak, 
     ad2 = ad1 + _wrap(math.atan2(d2.imag, d2.real) - ad1)
     amin, amax = an1 - ad2 - mt[k], an2 - ad1 - mt[k]
     lhs = _near(qlo, qhi, amin, amax)
-    if lhs <= 0.0:
-        return False
-    if amax < amin:
+    if lhs <= 0.0 or amax < amin:
         return False
     w0 = q1 * complex(math.cos(mt[k]), -math.sin(mt[k]))
     c0 = 1.0 - 1.0 / w0
