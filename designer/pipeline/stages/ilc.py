@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from designer.export.coefficients import filter_record
 from designer.lti.loop import passthrough_controller
 from designer.lti.noncausal import Noncausal
@@ -19,12 +21,14 @@ from designer.pipeline.outputs import StageOutput
 from designer.report.blocks import ReportSection
 from designer.report.sections import ilc as section
 from designer.simulation.engine import LoopSimulator
-from designer.simulation.ilc_study import ilc_study, study_trials
+from designer.simulation.ilc_study import IlcStudy, ilc_study, study_trials
 from designer.simulation.trials import TrialSetup
+from designer.synthesis.ilc.bound import LearningBound, learning_bound
 from designer.synthesis.ilc.certificate import CaseResponses, ConvergenceCertificate
 from designer.synthesis.ilc.design import IlcDesign, IlcFilters, design_ilc
 from designer.synthesis.ilc.loops import IlcLoops, ilc_loops
 from designer.synthesis.ilc.q_design import QDesign
+from designer.synthesis.ilc.spec import IlcSpec
 
 NAME = "ilc"
 TITLE = "Iterative learning control for multiple spirals"
@@ -95,6 +99,23 @@ class IlcData:
         return self.design.deployed.export_filters()
 
 
+def _bound(spec: IlcSpec, loops: IlcLoops, design: IlcDesign, study: IlcStudy) -> LearningBound | None:
+    """What any LTI learning certified on every stable case reaches on the study's first trials."""
+    first = study.deterministic_deployed.first_error_tp
+    if first is None or not loops.stable_cases:
+        return None
+    errors = {loops.nominal_id: first, **{cid: run.first_error_tp for cid, run in study.cases.items()
+                                          if run.first_error_tp is not None}}
+    dep = design.deployed
+
+    def deployed_fn(f_hz: np.ndarray) -> np.ndarray:
+        return dep.q_response(f_hz) * dep.learning.freqresp(f_hz)
+
+    return learning_bound(loops.cases, errors, loops.ts_s, margin=spec.convergence_margin,
+                          growth_tolerance=spec.growth_tolerance, trials=min(4, spec.trials - 1),
+                          deployed_fn=deployed_fn)
+
+
 def run(ctx: RunContext) -> StageOutput:
     """Design, certificate, Theorem 4.1 check and the chapter-4 studies."""
     prob = ctx.problem
@@ -119,8 +140,9 @@ def run(ctx: RunContext) -> StageOutput:
                  if cid != loops.nominal_id and loops.cases.get(cid) is not None}
     study = ilc_study(setup, design, spec, progress=ctx.progress.task(study_trials(design, spec), "ILC trials"),
                       case_sims=case_sims)
-    ctx.progress.step("report section")
-    rep = section.IlcReport(spec=spec, loops=loops, design=design, study=study, trajectory=tr)
+    ctx.progress.step("learning bound and report section")
+    rep = section.IlcReport(spec=spec, loops=loops, design=design, study=study, trajectory=tr,
+                            bound=_bound(spec, loops, design, study))
     u_last = study.noisy.u_last_track
     coeffs = {"ilc": {"q_ilc": filter_record(design.q, "track", "track", "zero-phase FIR Q_ILC (eq. 4.12)"),
                       "learning": filter_record(design.learning, "track", "track",

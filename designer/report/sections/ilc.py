@@ -14,9 +14,11 @@ import scipy.signal as sig
 
 from designer.report.blocks import Certificate, Table, Text
 from designer.report.figures import figure, to_block
+from designer.report.sections.ilc_bound import bound_figure, bound_note, bound_summary, bound_table, bound_text
 from designer.report.sections.ilc_figures import q_figure
 from designer.simulation.ilc_study import IlcStudy
 from designer.simulation.trial_run import TrialRun
+from designer.synthesis.ilc.bound import LearningBound
 from designer.synthesis.ilc.certificate import ConvergenceCertificate, phase_reversal
 from designer.synthesis.ilc.design import IlcDesign, IlcFilters
 from designer.synthesis.ilc.filters import REPORT_Q_BETAS
@@ -52,6 +54,8 @@ class IlcReport:
         The trials.
     trajectory : Trajectory
         The reference (phases, writing region).
+    bound : LearningBound or None
+        What any certified LTI learning can reach (:mod:`designer.synthesis.ilc.bound`).
     """
 
     spec: IlcSpec
@@ -59,6 +63,7 @@ class IlcReport:
     design: IlcDesign
     study: IlcStudy
     trajectory: Trajectory
+    bound: LearningBound | None = None
 
     @property
     def k4(self) -> int:
@@ -335,8 +340,10 @@ def blocks(r: IlcReport) -> tuple:
         Design and study.
     """
     fir = (_tradeoff_table(r),) if r.design.deployed.fir is not None else ()
+    b = r.bound
+    bound = () if b is None else (Text(bound_text(b, r.loops.nominal_id)), bound_table(b), bound_figure(b))
     return (Text(_design_text(r)), Text(_deterministic_text(r)), q_figure(r.design.deployed, r.loops, r.spec),
-            _deterministic_figure(r), _noisy_figure(r), _alternatives_table(r), *fir, _case_table(r))
+            _deterministic_figure(r), _noisy_figure(r), _alternatives_table(r), *fir, *bound, _case_table(r))
 
 
 def _stable_cases_passed(r: IlcReport) -> tuple[int, int]:
@@ -422,10 +429,11 @@ def _deployed_study_certificates(r: IlcReport) -> list[Certificate]:
     out += [
         Certificate("deployed ILC: max-error reduction after 4 trials, nominal plant (simulated)",
                     red[nid] >= _TARGET_NOMINAL, f"{red[nid]:.1%}", f">= {_TARGET_NOMINAL:.0%}",
-                    _residual_note(_residual(r)), role="study"),
+                    "; ".join(x for x in (bound_note(r.bound, _TARGET_NOMINAL), _residual_note(_residual(r))) if x),
+                    role="study"),
         Certificate("deployed ILC: max-error reduction after 4 trials, every stable perturbed case (simulated)",
                     others[worst] >= _TARGET_PERTURBED, f"min {others[worst]:.1%} ({worst})",
-                    f">= {_TARGET_PERTURBED:.0%}", role="study"),
+                    f">= {_TARGET_PERTURBED:.0%}", bound_note(r.bound, _TARGET_PERTURBED, case=True), role="study"),
         Certificate("deployed ILC: l2 norm non-increasing on every stable case (simulated)", all(mono.values()),
                     f"{sum(mono.values())}/{len(mono)} cases", "all",
                     ", ".join(c for c, ok in mono.items() if not ok), role="study"),
@@ -526,6 +534,8 @@ def _deployed_summary(r: IlcReport) -> dict:
            "reduction_after_4_nominal": red[nid], "reduction_after_4_min_stable": min(red.values()),
            "reduction_after_4": dict(red), "monotone_l2": r.case_monotone,
            "residual_bands": [b.to_dict() for b in _residual(r)]}
+    if r.bound is not None:
+        out["bound"] = bound_summary(r.bound)
     fir = r.design.deployed.fir
     if fir is not None:
         sol = fir.chosen.solution

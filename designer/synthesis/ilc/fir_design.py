@@ -23,7 +23,7 @@ import numpy as np
 from designer.synthesis.ilc.certificate import ConvergenceCertificate, convergence_certificate
 from designer.synthesis.ilc.filters import q_bandwidth_hz, q_ilc_response
 from designer.synthesis.ilc.loops import IlcLoops
-from designer.synthesis.ilc.robust_fir import RobustFirSolution, RobustFirSpec, robust_fir_learning
+from designer.synthesis.ilc.robust_fir import RobustFirSolution, RobustFirSpec, SpectralWeight, robust_fir_learning
 from designer.synthesis.ilc.spec import IlcSpec
 
 __all__ = ["FirCandidate", "RobustFirDesign", "stop_band_betas", "robust_fir_design"]
@@ -113,14 +113,14 @@ def _program_spec(spec: IlcSpec) -> RobustFirSpec:
                          slack=0.2 * spec.growth_tolerance)
 
 
-def _candidate(spec: IlcSpec, loops: IlcLoops, frac: float) -> FirCandidate:
+def _candidate(spec: IlcSpec, loops: IlcLoops, frac: float, weight: SpectralWeight | None) -> FirCandidate:
     ts = loops.ts_s
     betas = stop_band_betas(frac, spec.fir_q_pairs, ts)
 
     def q_fn(f):
         return q_ilc_response(betas, f, ts)
 
-    sol = robust_fir_learning(loops.cases, q_fn, ts, _program_spec(spec))
+    sol = robust_fir_learning(loops.cases, q_fn, ts, _program_spec(spec), weight)
     cert = convergence_certificate(q_fn, sol.learning.freqresp, loops.cases, spec.convergence_margin,
                                    spec.growth_tolerance)
     stable = list(loops.stable_cases)
@@ -129,7 +129,7 @@ def _candidate(spec: IlcSpec, loops: IlcLoops, frac: float) -> FirCandidate:
                         cases_stable=len(stable))
 
 
-def robust_fir_design(spec: IlcSpec, loops: IlcLoops) -> RobustFirDesign:
+def robust_fir_design(spec: IlcSpec, loops: IlcLoops, weight: SpectralWeight | None = None) -> RobustFirDesign:
     """The widest certified ``Q_ILC`` with its robust FIR ``L`` (module doc).
 
     Parameters
@@ -138,10 +138,12 @@ def robust_fir_design(spec: IlcSpec, loops: IlcLoops) -> RobustFirDesign:
         The ``[ilc]`` table (``fir_*`` keys, margin and growth tolerance of eq. 4.9).
     loops : IlcLoops
         Nominal loop and plant cases (certificate grids).
+    weight : SpectralWeight, optional
+        Weight density over frequency of the cone program's objective (default: the mean over its grid).
     """
     tried = []
     for frac in sorted(spec.fir_q_stop_frac, reverse=True):
-        cand = _candidate(spec, loops, frac)
+        cand = _candidate(spec, loops, frac, weight)
         tried.append(cand)
         if cand.all_certified and cand.solution.gamma_robust <= spec.fir_robust_gamma:
             return RobustFirDesign(chosen=cand, candidates=tuple(tried), target_met=True)

@@ -10,7 +10,11 @@ Under these cones the program minimises the mean squared per-trial
 contraction ``|1 - Q L T_u,i|^2`` over the design grid, of the nominal plant
 plus ``w`` times the mean over the other stable cases, plus a small weight on the
 tap energy: a strictly convex quadratic objective (the fastest learning in the
-mean over frequency). Solved by
+mean over frequency). Given a spectral weight (:class:`SpectralWeight`, e.g. the
+first trial's error spectrum of the nominal plant), the mean over the grid
+points becomes the integral over frequency of that weight times
+``|1 - Q L T_u,i|^2``: the energy of the error left after one learning step, for
+the error actually to be learnt. Solved by
 Clarabel. The contraction in the learning band (``Q >= q_band``) of each case
 is reported beside it (``gamma``), and the growth cone with the largest dual
 names the case and frequency that limit the learning.
@@ -33,11 +37,12 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from designer.errors import InfeasibleDesignError, SolverError
+from designer.errors import InfeasibleDesignError, SolverError, SpecError
+from designer.lti._common import frozen_array
 from designer.lti.noncausal import Fir, Noncausal
 from designer.synthesis.ilc.certificate import BAND_GAIN, CaseResponses
 
-__all__ = ["RobustFirSpec", "RobustFirSolution", "robust_fir_learning"]
+__all__ = ["RobustFirSpec", "RobustFirSolution", "SpectralWeight", "spectral_weight", "robust_fir_learning"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -148,6 +153,64 @@ class RobustFirSolution:
 
 
 @dataclass(frozen=True, kw_only=True)
+class SpectralWeight:
+    """A weight density over frequency for the objective (linear interpolation between the points).
+
+    Parameters
+    ----------
+    f_hz : numpy.ndarray
+        Increasing frequencies [Hz].
+    density : numpy.ndarray
+        Non-negative weight per Hz at ``f_hz``.
+    """
+
+    f_hz: np.ndarray
+    density: np.ndarray
+
+    def __post_init__(self):
+        object.__setattr__(self, "f_hz", frozen_array(self.f_hz, name="f_hz"))
+        object.__setattr__(self, "density", frozen_array(self.density, name="density"))
+        if self.f_hz.shape != self.density.shape or np.any(self.density < 0):
+            raise SpecError("a spectral weight needs one non-negative density per frequency")
+
+    def __call__(self, f_hz: np.ndarray) -> np.ndarray:
+        """The density at ``f_hz``.
+
+        Parameters
+        ----------
+        f_hz : numpy.ndarray
+            Frequencies [Hz].
+        """
+        return np.interp(f_hz, self.f_hz, self.density)
+
+
+def spectral_weight(error_tp: np.ndarray, ts_s: float, *, smooth_hz: float = 100.0,
+                    floor: float = 1e-3) -> SpectralWeight:
+    """The power spectrum of ``error_tp`` smoothed over ``smooth_hz``, with a floor (a fraction of its mean).
+
+    The floor keeps every frequency in the objective (a band the first trial hardly excites is still
+    weighed, lightly); the smoothing makes the weight a density the design grid can sample.
+
+    Parameters
+    ----------
+    error_tp : numpy.ndarray
+        A trial's error [TP] (e.g. the first trial of the nominal plant).
+    ts_s : float
+        Sample time [s].
+    smooth_hz : float
+        Width of the moving average [Hz].
+    floor : float
+        Floor over the mean density.
+    """
+    e = np.asarray(error_tp, float)
+    f = np.fft.rfftfreq(e.size, ts_s)
+    power = np.abs(np.fft.rfft(e)) ** 2
+    width = max(1, int(round(smooth_hz / (f[1] - f[0]))))
+    smooth = np.convolve(power, np.ones(width) / width, mode="same")
+    return SpectralWeight(f_hz=f, density=smooth + floor * float(np.mean(smooth)))
+
+
+@dataclass(frozen=True, kw_only=True)
 class _Case:
     """Design rows of one case: ``g = C l`` is ``Q L T_u`` on the grid; growth ``slack`` allowed."""
 
@@ -219,16 +282,33 @@ def _point_margin(q: np.ndarray, spec: RobustFirSpec) -> np.ndarray:
     return np.where(q >= BAND_GAIN, spec.margin, 1e-3)
 
 
-def _objective(data: list[_Case], spec: RobustFirSpec) -> tuple[np.ndarray, np.ndarray, float]:
+def _point_weights(f_hz: np.ndarray, weight: SpectralWeight) -> np.ndarray:
+    """Quadrature weights of the objective's points, summing to 1: ``weight`` times the points' widths."""
+    if f_hz.size < 2:
+        return np.full(f_hz.size, 1.0)
+    width = np.gradient(f_hz)
+    w = weight(f_hz) * width
+    return w / w.sum()
+
+
+def _objective(data: list[_Case], spec: RobustFirSpec,
+               weight: SpectralWeight | None = None) -> tuple[np.ndarray, np.ndarray, float]:
     """``(P, c, const)`` of the mean ``|1 - Q L T_u|^2`` (nominal, plus ``w`` x the perturbed cases' mean)."""
     n_other = max(1, len(data) - 1)
     p, c, const = np.zeros((spec.n_taps, spec.n_taps)), np.zeros(spec.n_taps), 0.0
     for i, case in enumerate(data):
         g = case.rows[::spec.subsample]
-        w = (1.0 if i == 0 else spec.robust_weight / n_other) / max(1, g.shape[0])
-        p += 2 * w * np.real(g.conj().T @ g)
-        c -= 2 * w * np.real(g.sum(axis=0))
-        const += w * g.shape[0]
+        share = 1.0 if i == 0 else spec.robust_weight / n_other
+        if weight is None:  # the plain mean over the points
+            w = share / max(1, g.shape[0])
+            p += 2 * w * np.real(g.conj().T @ g)
+            c -= 2 * w * np.real(g.sum(axis=0))
+            const += w * g.shape[0]
+            continue
+        w = share * _point_weights(case.f_hz[::spec.subsample], weight)
+        p += 2 * np.real(g.conj().T @ (w[:, None] * g))
+        c -= 2 * np.real(w @ g)
+        const += float(w.sum())
     # tap energy: where Q = 0, L is not seen by the objective; this keeps it bounded there (and the problem
     # strictly convex, which the interior-point method needs to converge)
     p += 2 * spec.tap_weight * np.eye(spec.n_taps)
@@ -321,7 +401,7 @@ def _band_contraction(c: _Case, l: np.ndarray, spec: RobustFirSpec) -> float:
 
 
 def robust_fir_learning(cases: CaseResponses, q_fn: Callable[[np.ndarray], np.ndarray], ts_s: float,
-                        spec: RobustFirSpec) -> RobustFirSolution:
+                        spec: RobustFirSpec, weight: SpectralWeight | None = None) -> RobustFirSolution:
     """The FIR ``L`` of fastest mean learning under eq. 4.9 on every stable case, for a fixed ``Q`` (module doc).
 
     Parameters
@@ -334,6 +414,8 @@ def robust_fir_learning(cases: CaseResponses, q_fn: Callable[[np.ndarray], np.nd
         Sample time [s].
     spec : RobustFirSpec
         Size and tolerances.
+    weight : SpectralWeight, optional
+        Weight density over frequency of the objective (default: the mean over the grid points).
 
     Raises
     ------
@@ -343,7 +425,7 @@ def robust_fir_learning(cases: CaseResponses, q_fn: Callable[[np.ndarray], np.nd
         If Clarabel does not reach an optimal status otherwise.
     """
     data = _cases(cases, q_fn, spec, ts_s)
-    objective = _objective(data, spec)
+    objective = _objective(data, spec, weight)
     active = [np.arange(0, c.f_hz.size, spec.initial_stride) for c in data]
     t0, iters, rounds = time.perf_counter(), 0, 0
     while True:

@@ -1,0 +1,154 @@
+"""The ILC section's account of the learning bound: what any certified LTI learning filter can reach.
+
+Reads a :class:`~designer.synthesis.ilc.bound.LearningBound` (the per-frequency optimum of the certificate's
+discs over every stable case) and sets it beside the deployed design's simulated reduction: words, a table of
+the ideal and deployed contraction per band, a figure of both, and the ``ilc.deployed.bound.*`` summary keys.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from designer.report.blocks import Figure, Table, Text
+from designer.report.figures import decimate, figure, to_block
+from designer.synthesis.ilc.bound import COLLAPSE_CONTRACTION, LearningBound
+
+__all__ = ["bound_text", "bound_table", "bound_figure", "bound_summary", "bound_note", "BAND_EDGES_HZ"]
+
+#: Band edges of the contraction table [Hz] (Nyquist closes the last band).
+BAND_EDGES_HZ = (0.0, 1000.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0, 7000.0, 8000.0, 10000.0)
+
+
+def bound_text(b: LearningBound, nominal_id: str) -> str:
+    """The bound in words: its construction, the best reductions, the binding case and the collapsed bands.
+
+    Parameters
+    ----------
+    b : LearningBound
+        The bound.
+    nominal_id : str
+        The nominal plant's case id.
+    """
+    bands = ", ".join(f"{lo:.0f}-{hi:.0f} Hz" for lo, hi in b.collapse_bands_hz if hi - lo >= 10.0)
+    worst = b.min_case or nominal_id
+    model = (f"; the deployed filter in the same model reduces it by {b.deployed_reduction_model:.1%} (the model's "
+             "fidelity against the simulated trials)" if b.deployed_reduction_model is not None else "")
+    trial = (f" The same F applied to the finite trial as the update applies it (the error zero-padded past the "
+             f"ends, the input learnt confined to the trial) reduces the nominal maximum error by "
+             f"{b.reduction_nominal_trial:.1%} only (at least {b.reduction_min_case_trial:.1%} on every stable "
+             f"case); its error after {b.trials} trials peaks at sample {b.peak_sample_trial}: the seek's start "
+             f"transient, which the circular model learns from the trial's end and the real trial cannot; so the "
+             f"circular number is a bound of the model, not a proof for the finite trial"
+             + (f" (the deployed filter: {b.deployed_reduction_trial:.1%})" if b.deployed_reduction_trial is not None
+                else "") + ".")
+    return (
+        f"Learning bound (beyond the report): Q_ILC and L act together as one filter F = Q L, and eq. 4.9 with "
+        f"the certificate's margin m = {b.margin:g} on every stable case puts, at each frequency, F T_u,i in the "
+        f"disc-like set |1 - F T_u,i| + m |F T_u,i| <= 1 + {b.slack:.4g} (the growth tolerance plus m times the "
+        f"learning-band threshold: every filter the certificate accepts lies in it). The F of the intersection "
+        f"of these sets that minimises the nominal contraction |1 - F T_u,0| is the fastest any certified linear "
+        f"time-invariant learning (any length, any preview, any Q_ILC) can be, frequency by frequency (solved "
+        f"per frequency to an optimality gap <= {b.max_gap:.1e}). Applied {b.trials} times to the first trial's "
+        f"error (FFT of the trial, circular; T_u interpolated from the cases' grids) it reduces the nominal "
+        f"plant's maximum error by at most {b.reduction_nominal:.1%}, and by at least {b.reduction_min_case:.1%} "
+        f"on every stable case ({worst}){model}. That ideal error peaks at sample {b.peak_sample}; the frequency "
+        f"contributing most there is {b.binding_f_hz:.0f} Hz, where {b.binding_case or 'no case'} bounds the set. "
+        f"The set collapses to F = 0 (contraction >= {COLLAPSE_CONTRACTION}: the cases' T_u phases disagree) in "
+        + (bands if bands else "no band") + (f", bounded there mostly by {', '.join(b.collapse_cases[:3])}"
+                                             if b.collapse_cases else "") + "." + trial)
+
+
+def _band_rows(b: LearningBound) -> list[tuple]:
+    f = b.f_hz
+    edges = (*BAND_EDGES_HZ, float(f[-1]) + 1.0)
+    rows = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        m = (f >= lo) & (f < hi)
+        if not m.any():
+            continue
+        dep = b.contraction_deployed
+        rows.append((f"{lo:.0f}-{min(hi, f[-1]):.0f}", round(float(np.median(b.contraction_ideal[m])), 3),
+                     round(float(np.max(b.contraction_ideal[m])), 3),
+                     "-" if dep is None else round(float(np.median(dep[m])), 3),
+                     "-" if dep is None else round(float(np.max(dep[m])), 3)))
+    return rows
+
+
+def bound_table(b: LearningBound) -> Table:
+    """The ideal and the deployed nominal contraction per band (the trade-off the robustness imposes).
+
+    Parameters
+    ----------
+    b : LearningBound
+        The bound.
+    """
+    return Table(("band [Hz]", "ideal |1 - F T_u,0| (median)", "ideal (max)", "deployed |1 - Q L T_u,0| (median)",
+                  "deployed (max)"), tuple(_band_rows(b)),
+                 "Learning bound: the smallest nominal contraction any LTI learning certified on every stable case "
+                 "can have, against the deployed design's, per band")
+
+
+def bound_figure(b: LearningBound) -> Figure:
+    """The ideal and the deployed nominal contraction against frequency.
+
+    Parameters
+    ----------
+    b : LearningBound
+        The bound.
+    """
+    fig, ax = figure(1, 1, width_in=8.0, height_in=3.4)
+    a = ax[0, 0]
+    f, ideal = decimate(b.f_hz, b.contraction_ideal, n_bins=1500)
+    a.plot(f, ideal, lw=0.8, label="bound: min |1 - F T_u,0| over the certified set")
+    if b.contraction_deployed is not None:
+        f, dep = decimate(b.f_hz, b.contraction_deployed, n_bins=1500)
+        a.plot(f, dep, lw=0.8, label="deployed |1 - Q L T_u,0|")
+    a.set_xlabel("frequency [Hz]")
+    a.set_ylabel("contraction per trial")
+    a.set_ylim(-0.02, 1.05)
+    a.legend(fontsize=7)
+    return to_block(fig, "ilc_bound", "Learning bound: the fastest nominal contraction any LTI learning filter "
+                                      "certified on every stable case can reach, per frequency, and the deployed "
+                                      "design's.")
+
+
+def bound_note(b: LearningBound | None, target: float, *, case: bool = False) -> str:
+    """The bound's number beside a reduction target (``case``: the per-case minimum).
+
+    Parameters
+    ----------
+    b : LearningBound or None
+        The bound (``None``: no note).
+    target : float
+        The target reduction.
+    case : bool
+        The per-case floor instead of the nominal plant.
+    """
+    if b is None:
+        return ""
+    best = b.reduction_min_case if case else b.reduction_nominal
+    trial = b.reduction_min_case_trial if case else b.reduction_nominal_trial
+    verdict = "does not exclude" if best >= target else "excludes"
+    where = f" ({b.min_case or 'nominal plant'})" if case else ""
+    return (f"bound for any certified LTI learning (circular model): {best:.1%}{where}, which {verdict} the "
+            f"target; that optimal F on the finite trial: {trial:.1%}; binding: {b.binding_case} near "
+            f"{b.binding_f_hz:.0f} Hz")
+
+
+def bound_summary(b: LearningBound) -> dict:
+    """``ilc.deployed.bound.*``.
+
+    Parameters
+    ----------
+    b : LearningBound
+        The bound.
+    """
+    return {"reduction_after_4_nominal_best": b.reduction_nominal, "reduction_after_4_min_best": b.reduction_min_case,
+            "min_case": b.min_case, "binding_case": b.binding_case, "binding_f_hz": b.binding_f_hz,
+            "reduction_after_4_nominal_trial": b.reduction_nominal_trial,
+            "reduction_after_4_min_trial": b.reduction_min_case_trial, "peak_sample_trial": b.peak_sample_trial,
+            "deployed_reduction_model": b.deployed_reduction_model,
+            "deployed_reduction_trial": b.deployed_reduction_trial, "max_gap": b.max_gap, "margin": b.margin,
+            "slack": b.slack,
+            "trials": b.trials, "collapse_bands_hz": [list(x) for x in b.collapse_bands_hz],
+            "reduction_after_4_best": dict(b.reduction_case)}
