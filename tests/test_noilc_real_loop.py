@@ -35,9 +35,6 @@ def _impulse_error(sel, mf, n=3000):
     return float(np.abs(mf.simulate(v) - h_ref).max() / np.abs(h_ref).max())
 
 
-@pytest.mark.xfail(reason="open: on the deployed loop the balanced realisation (noilc/balance.py) drops states "
-                          "of the 35, so this test's state-count premise, written for the replica loop, no longer "
-                          "holds (the impulse response still matches)", strict=False)
 def test_real_loop_block_schur_realisation(loop):
     sel = loop.select("r", ["y", "i"])
     assert 20 <= sel.n_states <= 40

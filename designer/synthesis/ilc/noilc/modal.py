@@ -247,7 +247,9 @@ def modal_form(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, cond_
         Drop the blocks whose impulse-response contribution to every output
         is below :data:`MINIMAL_RTOL` of that output's largest response
         (modes that the input does not excite or the outputs do not see;
-        the response is unchanged to that tolerance). Default true.
+        the response is unchanged to that tolerance). Default true. False
+        keeps every state: the balanced coordinates are then used only if
+        they keep every state too.
 
     Returns
     -------
@@ -281,6 +283,8 @@ def _balanced_if_finer(real: ModalRealisation, a, b, c, d, cond_max, check_sampl
     if basis is None:
         return real
     tb, tb_inv = basis
+    if not minimal and tb.shape[1] < a.shape[0]:
+        return real  # the balanced basis leaves out states of (numerically) zero Hankel singular value
     try:
         alt = _modal_form(tb_inv @ a @ tb, tb_inv @ b, c @ tb, d, cond_max, check_samples, coupling_max, minimal)
     except SpecError:
