@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from conftest import tol
 
-from designer.errors import InfeasibleDesignError
+from designer.errors import InfeasibleDesignError, SpecError
 from designer.synthesis.ilc.certificate import convergence_certificate
 from designer.synthesis.ilc.filters import q_ilc_response
 from designer.synthesis.ilc.fir_design import stop_band_betas
-from designer.synthesis.ilc.robust_fir import RobustFirSpec, robust_fir_learning
+from designer.synthesis.ilc.robust_fir import RobustFirSpec, SpectralWeight, robust_fir_learning, spectral_weight
 
 TS = 1 / 26400
 
@@ -103,7 +103,10 @@ def test_lifted_norm_end_effect_and_interior_block():
     # not shrink as the trial grows and its top singular vector sits in the last samples, while the interior
     # block's norm is the frequency-domain bound max |1 - Q L T_u| (independent computation: the symbol on
     # a dense grid) to the truncation of a finite section.
-    from designer.synthesis.ilc.certificate import lifted_convergence_norms, lifted_end_effect
+    from designer.synthesis.ilc.certificate import (
+        lifted_convergence_norms,
+        lifted_end_effect,
+    )
     from designer.synthesis.ilc.filters import q_ilc
 
     f = _grid(3000)
@@ -144,3 +147,29 @@ def test_residual_bands_split_the_rms_by_band():
     np.testing.assert_allclose(first[[0, 2]], [1 / np.sqrt(2), 0.1 / np.sqrt(2)], rtol=tol(1e-9))
     np.testing.assert_allclose(last[[0, 2]], [0.0, 0.1 / np.sqrt(2)], atol=tol(1e-9))
     assert bands[0].rho_max == 0.1 and bands[2].rho_max == 0.9 and np.isnan(bands[1].rho_max)
+
+
+def test_flat_weight_per_hz_on_a_uniform_grid_is_the_grid_mean():
+    # equivalence: on a uniform grid a flat density per Hz weighs every point alike, as the plain mean does
+    # (Q = 1: no point is dropped, the grid stays uniform)
+    f = _grid(1200)
+    cases = {"nominal": (f, _delay_loop(f, 2, 1.0, 0.3)), "low": (f, _delay_loop(f, 2, 0.8, 0.4))}
+
+    def q_fn(x):
+        return np.ones_like(np.asarray(x, float))
+
+    spec = RobustFirSpec(n_taps=15, preview_samples=7, initial_stride=40)
+    flat = SpectralWeight(f_hz=np.array([0.0, 0.5 / TS]), density=np.array([3.0, 3.0]))
+    plain = robust_fir_learning(cases, q_fn, TS, spec)
+    weighted = robust_fir_learning(cases, q_fn, TS, spec, flat)
+    np.testing.assert_allclose(weighted.learning.causal.taps, plain.learning.causal.taps, atol=tol(1e-6))
+    assert weighted.objective == pytest.approx(plain.objective, abs=tol(1e-8))
+
+
+def test_spectral_weight_of_an_error_is_its_smoothed_power_with_a_floor():
+    e = np.sin(2 * np.pi * 1000.0 * TS * np.arange(2640))  # 1 kHz, on a bin of the 10 Hz grid
+    w = spectral_weight(e, TS, smooth_hz=50.0, floor=1e-3)
+    assert w.f_hz[np.argmax(w.density)] == pytest.approx(1000.0, abs=30.0)
+    assert w.density.min() == pytest.approx(1e-3 * np.mean(w.density - w.density.min()), rel=tol(1e-9))
+    with pytest.raises(SpecError):
+        SpectralWeight(f_hz=np.array([0.0, 1.0]), density=np.array([1.0, -1.0]))

@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from designer.report.blocks import Figure, Table, Text
+from designer.report.blocks import Figure, Table
 from designer.report.figures import decimate, figure, to_block
 from designer.synthesis.ilc.bound import COLLAPSE_CONTRACTION, LearningBound
 
-__all__ = ["bound_text", "bound_table", "bound_figure", "bound_summary", "bound_note", "BAND_EDGES_HZ"]
+__all__ = ["bound_text", "bound_table", "bound_figure", "bound_summary", "bound_note", "BAND_EDGES_HZ", "START_SAMPLES"]
 
+#: A peak within this many samples of the trial's start is the start's transient [samples].
+START_SAMPLES = 64
 #: Band edges of the contraction table [Hz] (Nyquist closes the last band).
 BAND_EDGES_HZ = (0.0, 1000.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0, 7000.0, 8000.0, 10000.0)
 
@@ -33,14 +35,18 @@ def bound_text(b: LearningBound, nominal_id: str) -> str:
     worst = b.min_case or nominal_id
     model = (f"; the deployed filter in the same model reduces it by {b.deployed_reduction_model:.1%} (the model's "
              "fidelity against the simulated trials)" if b.deployed_reduction_model is not None else "")
+    start = b.peak_sample_trial < START_SAMPLES
     trial = (f" The same F applied to the finite trial as the update applies it (the error zero-padded past the "
              f"ends, the input learnt confined to the trial) reduces the nominal maximum error by "
-             f"{b.reduction_nominal_trial:.1%} only (at least {b.reduction_min_case_trial:.1%} on every stable "
-             f"case); its error after {b.trials} trials peaks at sample {b.peak_sample_trial}: the seek's start "
-             f"transient, which the circular model learns from the trial's end and the real trial cannot; so the "
-             f"circular number is a bound of the model, not a proof for the finite trial"
-             + (f" (the deployed filter: {b.deployed_reduction_trial:.1%})" if b.deployed_reduction_trial is not None
-                else "") + ".")
+             f"{b.reduction_nominal_trial:.1%} (at least {b.reduction_min_case_trial:.1%} on every stable case, "
+             f"worst {b.min_case_trial or nominal_id}); its error after {b.trials} trials peaks at sample "
+             f"{b.peak_sample_trial}"
+             + (": at the trial's start, where learning would need input before the trial, which the circular "
+                "model takes from the trial's end" if start else "")
+             + "; the circular number bounds the model, the finite trial's number is what that F reaches on the "
+               "trial (neither proves a limit of the finite trial)"
+             + (f"; the deployed filter there: {b.deployed_reduction_trial:.1%}" if b.deployed_reduction_trial
+                is not None else "") + ".")
     return (
         f"Learning bound (beyond the report): Q_ILC and L act together as one filter F = Q L, and eq. 4.9 with "
         f"the certificate's margin m = {b.margin:g} on every stable case puts, at each frequency, F T_u,i in the "
@@ -130,9 +136,10 @@ def bound_note(b: LearningBound | None, target: float, *, case: bool = False) ->
     trial = b.reduction_min_case_trial if case else b.reduction_nominal_trial
     verdict = "does not exclude" if best >= target else "excludes"
     where = f" ({b.min_case or 'nominal plant'})" if case else ""
+    where_trial = f" ({b.min_case_trial or 'nominal plant'})" if case else ""
     return (f"bound for any certified LTI learning (circular model): {best:.1%}{where}, which {verdict} the "
-            f"target; that optimal F on the finite trial: {trial:.1%}; binding: {b.binding_case} near "
-            f"{b.binding_f_hz:.0f} Hz")
+            f"target; that optimal F on the finite trial: {trial:.1%}{where_trial}; binding: {b.binding_case} "
+            f"near {b.binding_f_hz:.0f} Hz")
 
 
 def bound_summary(b: LearningBound) -> dict:
@@ -145,10 +152,10 @@ def bound_summary(b: LearningBound) -> dict:
     """
     return {"reduction_after_4_nominal_best": b.reduction_nominal, "reduction_after_4_min_best": b.reduction_min_case,
             "min_case": b.min_case, "binding_case": b.binding_case, "binding_f_hz": b.binding_f_hz,
+            "reduction_after_4_best": dict(b.reduction_case),
             "reduction_after_4_nominal_trial": b.reduction_nominal_trial,
-            "reduction_after_4_min_trial": b.reduction_min_case_trial, "peak_sample_trial": b.peak_sample_trial,
+            "reduction_after_4_min_trial": b.reduction_min_case_trial, "min_case_trial": b.min_case_trial,
+            "reduction_after_4_trial": dict(b.reduction_case_trial), "peak_sample_trial": b.peak_sample_trial,
             "deployed_reduction_model": b.deployed_reduction_model,
             "deployed_reduction_trial": b.deployed_reduction_trial, "max_gap": b.max_gap, "margin": b.margin,
-            "slack": b.slack,
-            "trials": b.trials, "collapse_bands_hz": [list(x) for x in b.collapse_bands_hz],
-            "reduction_after_4_best": dict(b.reduction_case)}
+            "slack": b.slack, "trials": b.trials, "collapse_bands_hz": [list(x) for x in b.collapse_bands_hz]}
