@@ -139,11 +139,8 @@ def robust_fir_design(spec: IlcSpec, loops: IlcLoops, weight: SpectralWeight | N
     loops : IlcLoops
         Nominal loop and plant cases (certificate grids).
     weight : SpectralWeight, optional
-        Weight density over frequency of the cone program's objective (default: as ``spec.fir_objective``
-        says, the mean over its grid or a flat density per Hz).
+        Weight density over frequency of the cone program's objective (default: the mean over its grid).
     """
-    if weight is None and spec.fir_objective == "per_hz":
-        weight = SpectralWeight(f_hz=np.array([0.0, 0.5 / loops.ts_s]), density=np.ones(2))
     tried = []
     for frac in sorted(spec.fir_q_stop_frac, reverse=True):
         cand = _candidate(spec, loops, frac, weight)

@@ -56,10 +56,6 @@ class IlcSpec:
                  "Q_ILC candidate meeting it (and certified) is deployed", gt=0.0, max=1.0)
     fir_robust_weight: float = param(1.0, doc="weight of the perturbed cases' contraction in the objective",
                                      min=0.0, max=1e3)
-    fir_objective: Literal["grid_mean", "per_hz"] = param(
-        "grid_mean", doc="objective of 'robust_fir': the mean |1 - Q L T_u|^2 over the cases' grid points (log "
-                         "spaced: low frequencies weigh most), or its integral over frequency with a flat weight per "
-                         "Hz (the high band weighs as much as the low)")
 
     def __post_init__(self):
         check_params(self)
