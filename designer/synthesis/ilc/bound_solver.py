@@ -167,7 +167,7 @@ def _lower_bound(r: np.ndarray, x: np.ndarray, margin: float, slack: float, n_ac
     return lb
 
 
-def disc_optimum(tu: np.ndarray, margin: float, slack: float, *, n_angles: int = 41, n_refine: int = 30,
+def disc_optimum(tu: np.ndarray, margin: float, slack: float, *, n_angles: int = 17, n_refine: int = 30,
                  gap_tol: float = 1e-6, chunk: int = 512) -> DiscOptimum:
     """The point of ``K`` nearest to ``x = 1`` at every frequency, with its optimality gap (module doc).
 
