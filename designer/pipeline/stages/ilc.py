@@ -102,7 +102,7 @@ class IlcData:
 def _bound(spec: IlcSpec, loops: IlcLoops, design: IlcDesign, study: IlcStudy) -> LearningBound | None:
     """What any LTI learning certified on every stable case reaches on the study's first trials."""
     first = study.deterministic_deployed.first_error_tp
-    if first is None or not loops.stable_cases:
+    if first is None or loops.cases.get(loops.nominal_id) is None:
         return None
     errors = {loops.nominal_id: first, **{cid: run.first_error_tp for cid, run in study.cases.items()
                                           if run.first_error_tp is not None}}
