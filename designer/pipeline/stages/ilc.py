@@ -34,7 +34,8 @@ NAME = "ilc"
 TITLE = "Iterative learning control for multiple spirals"
 REQUIRES: tuple[str, ...] = ("plant", "dob", "trajectory", "disturbances", "spiral")
 
-#: Learning models of the learning-filter table's nominal-plant designs.
+#: Learning models of the learning-filter table's nominal-plant designs (with ``robust_fit`` deployed, the
+#: cone program's ``robust_fir`` design over the plant cases too).
 ALTERNATIVE_MODELS = ("full", "nominal")
 
 _LEARNING_RECORD = {
@@ -43,6 +44,9 @@ _LEARNING_RECORD = {
     "inverse": "learning filter L = two-sided stable inverse of the full nominal-plant loop (offline)",
     "robust_fir": "learning filter L = FIR chosen with Q_ILC by a second-order cone program over every stable plant "
                   "case (eq. 4.9; finite preview, runs in the header)",
+    "robust_fit": "learning filter L = long noncausal FIR fitted by least squares to the learning bound's optimal "
+                  "F = Q L over every stable plant case and scaled into the certificate of eq. 4.9 (Q_ILC = 1; "
+                  "applied offline between trials to the recorded error, with its preview)",
 }
 
 
@@ -129,7 +133,8 @@ def run(ctx: RunContext) -> StageOutput:
     loops = ilc_loops(pss, ctrl.ss(), [(cid, d.ss) for cid, d in case_models],
                       feedforward_zpet=sp.zpet_shaped.zpet)
     ctx.progress.step(f"ILC design ({spec.learning_model} learning model, Q_ILC, convergence certificate)")
-    design = design_ilc(spec, loops, zpet_spec=prob.section("zpet"), alternatives=ALTERNATIVE_MODELS,
+    alternatives = ALTERNATIVE_MODELS + (("robust_fir",) if spec.learning_model == "robust_fit" else ())
+    design = design_ilc(spec, loops, zpet_spec=prob.section("zpet"), alternatives=alternatives,
                         nominal_study=spec.deterministic_design == "nominal")
     setup = TrialSetup(sim=sp.sim_shaped, y_d_track=tr.pos_track, u1_track=sp.u1_shaped,
                        disturbances=ctx.data("disturbances"), learning=design.learning, q=design.q,

@@ -14,7 +14,8 @@ import scipy.signal as sig
 
 from designer.report.blocks import Certificate, Table, Text
 from designer.report.figures import figure, to_block
-from designer.report.sections.ilc_bound import bound_figure, bound_note, bound_summary, bound_table, bound_text
+from designer.report.sections.ilc_bound import (bound_figure, bound_note, bound_summary, bound_table, bound_text,
+                                                 fit_summary, fit_text, tradeoff_table)
 from designer.report.sections.ilc_figures import q_figure
 from designer.simulation.ilc_study import IlcStudy
 from designer.simulation.trial_run import TrialRun
@@ -31,9 +32,11 @@ __all__ = ["IlcReport", "blocks", "certificates", "summary", "published", "headl
 
 #: Short names of the learning filters (table rows).
 LEARNING_LABEL = {"full": "ZPET of the full loop", "nominal": "ZPET of eq. 3.28",
-                  "inverse": "stable inverse of the full loop", "robust_fir": "robust FIR (cone program)"}
+                  "inverse": "stable inverse of the full loop", "robust_fir": "robust FIR (cone program)",
+                  "robust_fit": "fitted FIR (least squares)"}
 #: Rows of the learning-filter table beyond the deployed design: learning model -> label.
-_ALTERNATIVE_LABEL = {"full": "ZPET of the full loop", "nominal": "ZPET of eq. 3.28 (report)"}
+_ALTERNATIVE_LABEL = {"full": "ZPET of the full loop", "nominal": "ZPET of eq. 3.28 (report)",
+                      "robust_fir": "robust FIR with Q_ILC (cone program)"}
 #: The share of frequencies with ``Re(L T_u) < 0`` is counted above this [Hz].
 _REVERSAL_ABOVE_HZ = 6000.0
 
@@ -115,8 +118,9 @@ def _bandwidth_hz(f: IlcFilters) -> float | None:
 
 def _learning_text(r: IlcReport) -> str:
     model = r.spec.learning_model
-    if model == "robust_fir":
-        return _fir_text(r)
+    if model in ("robust_fir", "robust_fit"):
+        return _fir_text(r) if model == "robust_fir" else fit_text(r.design.deployed.fit, r.spec.fit_taps,
+                                                                    r.spec.fit_preview_samples)
     if model == "nominal":
         return "L = G_ZPET of the nominal closed loop (report 4.2.1)"
     if model == "inverse":
@@ -150,17 +154,6 @@ def _fir_text(r: IlcReport) -> str:
             f"is {sol.binding_case} near {sol.binding_f_hz:.0f} Hz" + (" (the nominal plant's own: its learnability "
             "binds, not the other cases)" if sol.binding_case == r.loops.nominal_id else "")
             + (f"; {fir.note}" if fir.note else ""))
-
-
-def _tradeoff_table(r: IlcReport) -> Table:
-    rows = tuple((f"{c.stop_frac:g}", round(c.bandwidth_hz), round(c.solution.gamma_nominal, 3),
-                  round(c.solution.gamma_robust, 3), f"{c.cases_certified}/{c.cases_stable}", c.solution.status,
-                  f"{c.solution.binding_case} @ {c.solution.binding_f_hz:.0f} Hz")
-                 for c in r.design.deployed.fir.candidates)
-    return Table(("stop band / Nyquist", "Q bandwidth [Hz]", "gamma_0 (nominal)", "gamma_r (perturbed)",
-                  "stable cases certified", "solver", "binding constraint"), rows,
-                 "Robust FIR learning filter: the Q_ILC candidates tried, widest first (learning band against "
-                 "robustness)")
 
 
 def _design_text(r: IlcReport) -> str:
@@ -299,11 +292,13 @@ def _alternatives_table(r: IlcReport) -> Table:
     rows = [_alternative_row(LEARNING_LABEL[r.spec.learning_model], "as chosen", round(bw) if bw is not None else "-",
                              dep.certificate, study.deterministic_deployed, n_alt)]
     for model, label in _ALTERNATIVE_LABEL.items():
-        d = r.design.alternatives.get(model)
+        d, on = r.design.alternatives.get(model), "every stable case" if model == "robust_fir" else "nominal plant"
         if d is None:
-            rows.append((label, "nominal plant", "none certifies", "-", "-", "-"))
+            if model in r.design.alternatives or model != "robust_fir":
+                rows.append((label, on, "none certifies", "-", "-", "-"))
         else:
-            rows.append(_alternative_row(label, "nominal plant", round(d.q_design.bandwidth_hz), d.certificate,
+            bw = d.q_design.bandwidth_hz if d.q_design is not None else d.bandwidth_hz
+            rows.append(_alternative_row(label, on, round(bw) if bw is not None else "-", d.certificate,
                                          study.alternatives[model], n_alt))
     nom = r.design.nominal
     if nom is not None:
@@ -339,7 +334,7 @@ def blocks(r: IlcReport) -> tuple:
     r : IlcReport
         Design and study.
     """
-    fir = (_tradeoff_table(r),) if r.design.deployed.fir is not None else ()
+    fir = (tradeoff_table(r.design.deployed.fir),) if r.design.deployed.fir is not None else ()
     b = r.bound
     bound = () if b is None else (Text(bound_text(b, r.loops.nominal_id)), bound_table(b), bound_figure(b))
     return (Text(_design_text(r)), Text(_deterministic_text(r)), q_figure(r.design.deployed, r.loops, r.spec),
@@ -556,6 +551,8 @@ def _deployed_summary(r: IlcReport) -> dict:
                                     "gamma_robust": c.solution.gamma_robust, "cases_certified": c.cases_certified,
                                     "binding_case": c.solution.binding_case,
                                     "binding_f_hz": c.solution.binding_f_hz} for c in fir.candidates]}
+    if r.design.deployed.fit is not None:
+        out["fit"] = fit_summary(r.design.deployed)
     return out
 
 

@@ -1,4 +1,5 @@
-"""The ILC section's account of the learning bound: what any certified LTI learning filter can reach.
+"""The ILC section's account of the learning bound (what any certified LTI learning filter can reach) and of the
+robust learning filters designed over the plant cases (the cone program's Q_ILC candidates, the fitted F).
 
 Reads a :class:`~designer.synthesis.ilc.bound.LearningBound` (the per-frequency optimum of the certificate's
 discs over every stable case) and sets it beside the deployed design's simulated reduction: words, a table of
@@ -12,13 +13,75 @@ import numpy as np
 from designer.report.blocks import Figure, Table
 from designer.report.figures import decimate, figure, to_block
 from designer.synthesis.ilc.bound import COLLAPSE_CONTRACTION, LearningBound
+from designer.synthesis.ilc.design import IlcFilters
+from designer.synthesis.ilc.fir_design import RobustFirDesign
+from designer.synthesis.ilc.fit_design import FitDesign
 
-__all__ = ["bound_text", "bound_table", "bound_figure", "bound_summary", "bound_note", "BAND_EDGES_HZ", "START_SAMPLES"]
+__all__ = ["tradeoff_table", "fit_text", "fit_summary", "bound_text", "bound_table", "bound_figure", "bound_summary", "bound_note", "BAND_EDGES_HZ", "START_SAMPLES"]
 
 #: A peak within this many samples of the trial's start is the start's transient [samples].
 START_SAMPLES = 64
 #: Band edges of the contraction table [Hz] (Nyquist closes the last band).
 BAND_EDGES_HZ = (0.0, 1000.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0, 7000.0, 8000.0, 10000.0)
+
+
+def tradeoff_table(fir: RobustFirDesign) -> Table:
+    """The robust FIR's ``Q_ILC`` candidates, widest first: learning band against robustness.
+
+    Parameters
+    ----------
+    fir : RobustFirDesign
+        The cone program's ``Q_ILC`` search.
+    """
+    rows = tuple((f"{c.stop_frac:g}", round(c.bandwidth_hz), round(c.solution.gamma_nominal, 3),
+                  round(c.solution.gamma_robust, 3), f"{c.cases_certified}/{c.cases_stable}", c.solution.status,
+                  f"{c.solution.binding_case} @ {c.solution.binding_f_hz:.0f} Hz")
+                 for c in fir.candidates)
+    return Table(("stop band / Nyquist", "Q bandwidth [Hz]", "gamma_0 (nominal)", "gamma_r (perturbed)",
+                  "stable cases certified", "solver", "binding constraint"), rows,
+                 "Robust FIR learning filter: the Q_ILC candidates tried, widest first (learning band against "
+                 "robustness)")
+
+
+def fit_text(fit: FitDesign, n_taps: int, preview_samples: int) -> str:
+    """The learning filter of ``learning_model = "robust_fit"`` in words: fit, scale and certificate.
+
+    Parameters
+    ----------
+    fit : FitDesign
+        The fitted design.
+    n_taps : int
+        Taps of the FIR.
+    preview_samples : int
+        Its preview [samples].
+    """
+    last = fit.rounds[-1]
+    where = (f"; the unscaled fit fails most on {last.worst_case} near {last.worst_f_hz:.0f} Hz"
+             if last.worst_case else "")
+    return (f"L = noncausal FIR of {n_taps} taps (preview {preview_samples} samples, applied offline between "
+            f"trials to the recorded error) fitted by weighted least squares on {fit.n_grid} uniform frequencies "
+            f"to the learning bound's optimal F over every stable case for margin {fit.fit_margin:g} without "
+            f"growth slack, weight max_i |T_u,i|^2; Q_ILC = 1. Scaled by {fit.alpha:.4g}, the largest scale "
+            f"certified on every stable case, after {len(fit.rounds)} fit round(s) (relative weighted fit error "
+            f"{last.residual:.3f}{where}); certified on {fit.cases_certified}/{fit.cases_stable} stable cases")
+
+
+def fit_summary(dep: IlcFilters) -> dict:
+    """The ``ilc.deployed.fit.*`` summary keys of a fitted learning filter (``learning_model = "robust_fit"``).
+
+    Parameters
+    ----------
+    dep : IlcFilters
+        The deployed filters (``dep.fit`` set).
+    """
+    fit = dep.fit
+    return {"taps": int(fit.learning.causal.taps.size), "preview_samples": fit.learning.preview_samples,
+            "alpha": fit.alpha, "grid_points": fit.n_grid, "fit_margin": fit.fit_margin,
+            "cases_certified": fit.cases_certified, "cases_stable": fit.cases_stable,
+            "rounds": [{"alpha": x.alpha, "residual": x.residual, "worst_case": x.worst_case,
+                        "worst_f_hz": x.worst_f_hz} for x in fit.rounds],
+            "lifted_norm": dict(dep.case_lifted_norm), "lifted_norm_interior": dict(dep.case_lifted_interior_norm),
+            "lifted_trim_samples": dep.lifted_trim_samples, "lifted_end_share": dep.lifted_end_share}
 
 
 def bound_text(b: LearningBound, nominal_id: str) -> str:

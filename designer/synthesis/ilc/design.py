@@ -38,6 +38,7 @@ from designer.lti.zpk import Zpk
 from designer.synthesis.ilc.certificate import (ConvergenceCertificate, convergence_certificate,
                                                 lifted_convergence_norm, lifted_norms)
 from designer.synthesis.ilc.fir_design import RobustFirDesign, robust_fir_design
+from designer.synthesis.ilc.fit_design import FitDesign, robust_fit_design
 from designer.synthesis.ilc.filters import q_bandwidth_hz, q_ilc, q_ilc_response, unit_q
 from designer.synthesis.ilc.loops import IlcLoops
 from designer.synthesis.ilc.q_design import QDesign, no_q_message, widest_certified_q
@@ -46,6 +47,9 @@ from designer.synthesis.ilc.stable_inverse import stable_inverse
 from designer.synthesis.zpet import ZpetSpec, zpet_design
 
 __all__ = ["learning_filter", "IlcFilters", "IlcDesign", "design_ilc", "nominal_plant_design"]
+
+#: Learning models designed over the plant cases (``L`` and ``Q_ILC`` together).
+_ROBUST_MODELS = ("robust_fir", "robust_fit")
 
 
 def learning_filter(model: str, closed: Zpk | None, zpet_spec: ZpetSpec | None,
@@ -71,13 +75,14 @@ def learning_filter(model: str, closed: Zpk | None, zpet_spec: ZpetSpec | None,
                            zero_damping_min=zpet_spec.zero_damping_min).zpet
     if model == "inverse":
         return stable_inverse(closed)
-    if model == "robust_fir":
-        raise SpecError("learning_model 'robust_fir' is chosen with Q_ILC by design_ilc over the plant cases")
+    if model in _ROBUST_MODELS:
+        raise SpecError(f"learning_model {model!r} is chosen with Q_ILC by design_ilc over the plant cases")
     if model == "nominal":
         if feedforward_zpet is None:
             raise SpecError("learning_model 'nominal' needs the feedforward's ZPET")
         return feedforward_zpet
-    raise SpecError(f"unknown learning_model {model!r}; valid: 'full', 'nominal', 'inverse', 'robust_fir'")
+    raise SpecError(f"unknown learning_model {model!r}; valid: 'full', 'nominal', 'inverse', 'robust_fir', "
+                    f"'robust_fit'")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -110,8 +115,11 @@ class IlcFilters:
         Frequency of the largest ``|1 - Q L T_u|`` of every stable case that fails [Hz].
     fir : RobustFirDesign or None
         The cone program and ``Q_ILC`` search of ``learning_model = "robust_fir"``.
+    fit : FitDesign or None
+        The least-squares fit of ``learning_model = "robust_fit"`` (``Q_ILC = 1``).
     case_lifted_norm : Mapping
-        ``{case_id: ||I - Q L T_u||_2}`` of the lifted matrices of every stable case (``"robust_fir"``).
+        ``{case_id: ||I - Q L T_u||_2}`` of the lifted matrices of every stable case (``"robust_fir"``,
+        ``"robust_fit"``).
     case_lifted_interior_norm : Mapping
         The same for the interior block, without ``lifted_trim_samples`` at each end of the trial
         (:func:`~designer.synthesis.ilc.certificate.lifted_convergence_norms`).
@@ -134,6 +142,7 @@ class IlcFilters:
     robust_note: str = ""
     peak_f_hz: tuple[float, ...] = ()
     fir: RobustFirDesign | None = None
+    fit: FitDesign | None = None
     case_lifted_norm: Mapping[str, float] = field(default_factory=dict)
     case_lifted_interior_norm: Mapping[str, float] = field(default_factory=dict)
     lifted_trim_samples: int = 0
@@ -230,10 +239,16 @@ def _optimised_q(spec: IlcSpec, learning: Noncausal, loops: IlcLoops) -> tuple[Q
 
 
 def _certified(spec: IlcSpec, learning: Noncausal | None, loops: IlcLoops) -> IlcFilters:
-    """``Q_ILC`` by the table (``L`` too for ``"robust_fir"``) and the certificate on every case; the nominal must pass."""
+    """``Q_ILC`` by the table (``L`` too for the robust models) and the certificate on every case; the nominal must pass."""
     ts = loops.ts_s
-    qd, note, fir = None, "", None
-    if spec.learning_model == "robust_fir":
+    qd, note, fir, fit = None, "", None, None
+    if spec.learning_model == "robust_fit":
+        fit = robust_fit_design(spec, loops)
+        learning, betas, q = fit.learning, (), unit_q(ts)
+        if not fit.all_certified:
+            note = (f"the fitted F is certified on {fit.cases_certified}/{fit.cases_stable} stable cases only "
+                    f"(scale {fit.alpha:.3f})")
+    elif spec.learning_model == "robust_fir":
         fir = robust_fir_design(spec, loops)
         learning, betas, note = fir.chosen.solution.learning, fir.chosen.betas, fir.note
         q = q_ilc(betas, ts)
@@ -245,9 +260,10 @@ def _certified(spec: IlcSpec, learning: Noncausal | None, loops: IlcLoops) -> Il
     else:
         betas, q = spec.q_betas, q_ilc(spec.q_betas, ts)
     filters = IlcFilters(learning_model=spec.learning_model, learning=learning, q=q, ts_s=ts, betas=tuple(betas),
-                         use_q=spec.use_q or fir is not None, bandwidth_hz=q_bandwidth_hz(betas, ts) if betas else None,
-                         q_design=qd, robust_note=note, fir=fir)
-    if fir is not None:
+                         use_q=(spec.use_q or fir is not None) and fit is None,
+                         bandwidth_hz=q_bandwidth_hz(betas, ts) if betas else None,
+                         q_design=qd, robust_note=note, fir=fir, fit=fit)
+    if fir is not None or fit is not None:
         filters = replace(filters, **_lifted_norms(q, learning, loops))
         lifted = filters.case_lifted_norm.get(loops.nominal_id, float("nan"))
     else:
@@ -271,9 +287,10 @@ def _lifted_norms(q: Noncausal, learning: Noncausal, loops: IlcLoops) -> dict:
     """Full-trial and interior-block lifted norms of every stable case, and the worst one's end share.
 
     The interior block leaves out twice the filters' total preview at each end: the samples where the
-    preview runs past the recorded error (zero padding) and the input learnt there acts after the trial.
+    preview runs past the recorded error (zero padding) and the input learnt there acts after the trial; at most
+    a quarter of the lifted trial each (a long preview), so that the interior block keeps half of it.
     """
-    trim = 2 * (q.preview_samples + learning.preview_samples)
+    trim = min(2 * (q.preview_samples + learning.preview_samples), loops.lifted_samples // 4)
     ln = lifted_norms(q, learning, loops.case_impulses, loops.lifted_samples, trim)
     return dict(case_lifted_norm=ln.full, case_lifted_interior_norm=ln.interior, lifted_trim_samples=trim,
                 lifted_end_share=ln.end_share)
@@ -324,7 +341,8 @@ def design_ilc(spec: IlcSpec, loops: IlcLoops, *, zpet_spec: ZpetSpec | None = N
         Also design the deterministic study's nominal-plant design (stable
         inverse, ``Q_ILC`` certifying the nominal plant).
     alternatives : sequence of str
-        Learning models for which to design the nominal-plant design too.
+        Learning models for which to design the nominal-plant design too (a robust model: its design over
+        the plant cases, as if deployed).
 
     Raises
     ------
@@ -333,9 +351,9 @@ def design_ilc(spec: IlcSpec, loops: IlcLoops, *, zpet_spec: ZpetSpec | None = N
     InfeasibleDesignError
         If no ``Q_ILC`` certifies even the nominal plant, or the learning filter does not exist.
     """
-    if spec.learning_model == "robust_fir" and not certify:
-        raise SpecError("learning_model 'robust_fir' needs the plant cases (a certified design)")
-    learning = None if spec.learning_model == "robust_fir" else learning_filter(
+    if spec.learning_model in _ROBUST_MODELS and not certify:
+        raise SpecError(f"learning_model {spec.learning_model!r} needs the plant cases (a certified design)")
+    learning = None if spec.learning_model in _ROBUST_MODELS else learning_filter(
         spec.learning_model, loops.closed, zpet_spec, loops.feedforward_zpet)
     if not certify:
         betas = tuple(spec.q_betas)
@@ -352,7 +370,8 @@ def design_ilc(spec: IlcSpec, loops: IlcLoops, *, zpet_spec: ZpetSpec | None = N
     alts = {}
     for model in alternatives:
         try:
-            alts[model] = nominal_plant_design(spec, loops, model, zpet_spec=zpet_spec)
-        except InfeasibleDesignError:
+            alts[model] = (_certified(replace(spec, learning_model=model), None, loops) if model in _ROBUST_MODELS
+                           else nominal_plant_design(spec, loops, model, zpet_spec=zpet_spec))
+        except (InfeasibleDesignError, CertificateError):
             alts[model] = None
     return IlcDesign(deployed=deployed, nominal=nominal, nominal_note=note, alternatives=alts)

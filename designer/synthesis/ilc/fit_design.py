@@ -1,0 +1,287 @@
+"""A long FIR realising the bound's optimal learning ``F`` by least squares (``learning_model = "robust_fit"``).
+
+The learning bound (:mod:`designer.synthesis.ilc.bound`) gives, frequency by
+frequency, the ``F = Q L`` nearest to a perfect nominal inverse inside the
+intersection over the stable cases of the convex sets of eq. 4.9. Here that
+``F`` is computed on a uniform grid for a *shrunk* set (margin
+``convergence_margin + fit_margin_pad``, no growth slack: every point of it
+passes the certificate with room for the fit's error) and realised by a
+noncausal FIR ``F(z) = z^p sum_k f_k z^-k`` of ``fit_taps`` taps and preview
+``p = fit_preview_samples`` fitted by weighted linear least squares (:func:`fit_fir`), with
+``Q_ILC = 1``: ``F`` is the learning filter itself.
+
+The weight is ``max_i |T_u,i|^2`` (the fit's error in ``g = F T_u`` of the
+case where it is largest). Where the optimum's nominal contraction exceeds
+``fit_zero_contraction`` (little to learn, the set near its apex ``F = 0``),
+the target is ``F = 0`` with the weight ``fit_zero_weight`` times the largest
+one: near ``g = 0`` the certificate accepts only ``|1 - g| <= 1 + eps``, so a
+fit error there must be tiny whatever its phase. The certificate accepts a star-shaped set around
+``g = 0`` (its convex part contains 0 on its boundary, and near 0 only
+``|1 - g| <= 1 + eps`` is asked), so ``alpha F`` is certified for every
+``alpha`` below a largest one, found by bisection on the fitted ``g`` of every
+stable case (:func:`largest_certified_scale`). If that largest scale is below
+``fit_alpha_min``, the frequencies where ``F`` fails are weighted up and ``F``
+refitted, ``fit_rounds`` times at most; the round with the largest scale is
+kept. The chosen ``alpha F`` is certified by
+:func:`~designer.synthesis.ilc.certificate.convergence_certificate` on every
+case's own grid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from designer.errors import SpecError
+from designer.lti.noncausal import Fir, Noncausal
+from designer.synthesis.ilc.bound import interpolate_cases
+from designer.synthesis.ilc.bound_solver import disc_optimum
+from designer.synthesis.ilc.certificate import BAND_GAIN, ConvergenceCertificate, convergence_certificate
+from designer.synthesis.ilc.loops import IlcLoops
+from designer.synthesis.ilc.spec import IlcSpec
+
+__all__ = ["FitRound", "FitDesign", "fir_matrix", "fir_response", "fit_fir", "accepted", "largest_certified_scale",
+           "robust_fit_design"]
+
+#: Bisection steps of the largest certified scale (resolution 2^-30).
+_BISECT_STEPS = 30
+#: Optimality gap accepted for the fitted target (the fit's own error is far larger).
+_GAP_TOL = 1e-3
+#: Factor by which the weight grows at the frequencies failing in a refit round.
+_REWEIGHT = 10.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class FitRound:
+    """One weighted fit: its largest certified scale and where the unscaled fit fails most.
+
+    Parameters
+    ----------
+    alpha : float
+        Largest scale of the fitted ``F`` certified on every stable case (fit grid and case grids).
+    residual : float
+        Relative weighted rms error of the fit to the optimal ``F``.
+    worst_case : str
+        Case whose certificate fails most for the unscaled fit (empty if it passes).
+    worst_f_hz : float
+        Frequency of that failure [Hz] (nan if it passes).
+    """
+
+    alpha: float
+    residual: float
+    worst_case: str = ""
+    worst_f_hz: float = float("nan")
+
+
+@dataclass(frozen=True, kw_only=True)
+class FitDesign:
+    """The fitted learning filter, its certificate and every fit round (module doc).
+
+    Parameters
+    ----------
+    learning : Noncausal
+        ``alpha F``: the learning filter applied (``Q_ILC = 1``).
+    alpha : float
+        Scale applied to the fitted ``F``.
+    n_grid : int
+        Points of the uniform fit grid.
+    fit_margin : float
+        Margin of the shrunk set whose optimum is fitted.
+    certificate : ConvergenceCertificate
+        Eq. 4.9 on every case's own grid.
+    rounds : tuple of FitRound
+        Every fit tried, in order.
+    cases_certified : int
+        Stable cases passing.
+    cases_stable : int
+        Stable cases.
+    """
+
+    learning: Noncausal
+    alpha: float
+    n_grid: int
+    fit_margin: float
+    certificate: ConvergenceCertificate
+    rounds: tuple[FitRound, ...]
+    cases_certified: int
+    cases_stable: int
+
+    @property
+    def all_certified(self) -> bool:
+        """Every stable case passes eq. 4.9."""
+        return self.cases_certified == self.cases_stable
+
+
+def fir_matrix(f_hz: np.ndarray, n_taps: int, preview_samples: int, ts_s: float) -> np.ndarray:
+    """``(len(f_hz), n_taps)`` map from the taps ``f_k`` to ``sum_k f_k e^{-j w (k - p)}`` on ``f_hz``.
+
+    Parameters
+    ----------
+    f_hz : numpy.ndarray
+        Frequencies [Hz].
+    n_taps : int
+        Taps.
+    preview_samples : int
+        Preview ``p``.
+    ts_s : float
+        Sample time [s].
+    """
+    w = 2 * np.pi * np.asarray(f_hz, float) * ts_s
+    return np.exp(-1j * np.outer(w, np.arange(n_taps) - preview_samples))
+
+
+def fir_response(taps: np.ndarray, preview_samples: int, f_hz: np.ndarray, ts_s: float) -> np.ndarray:
+    """``sum_k f_k e^{-j w (k - p)}`` on ``f_hz`` by Horner's rule in ``e^{-j w}`` (stable on the unit circle).
+
+    Parameters
+    ----------
+    taps : numpy.ndarray
+        ``f_k``.
+    preview_samples : int
+        Preview ``p``.
+    f_hz : numpy.ndarray
+        Frequencies [Hz].
+    ts_s : float
+        Sample time [s].
+    """
+    w = 2 * np.pi * np.asarray(f_hz, float) * ts_s
+    return np.polyval(np.asarray(taps, float)[::-1], np.exp(-1j * w)) * np.exp(1j * w * preview_samples)
+
+
+def fit_fir(f_hz: np.ndarray, target: np.ndarray, weight: np.ndarray, n_taps: int, preview_samples: int,
+            ts_s: float) -> np.ndarray:
+    """Real taps minimising ``sum_f weight |A f - target|^2`` (``A``: :func:`fir_matrix`).
+
+    Solved through the normal equations of the real and imaginary parts (Cholesky; the Gram matrix of a
+    dense uniform grid is well conditioned).
+
+    Parameters
+    ----------
+    f_hz : numpy.ndarray
+        Frequencies [Hz].
+    target : numpy.ndarray
+        Complex response to fit on ``f_hz``.
+    weight : numpy.ndarray
+        Non-negative weight per frequency.
+    n_taps : int
+        Taps.
+    preview_samples : int
+        Preview ``p``.
+    ts_s : float
+        Sample time [s].
+    """
+    a = fir_matrix(f_hz, n_taps, preview_samples, ts_s)
+    w = np.asarray(weight, float)
+    if np.any(w < 0) or not np.any(w > 0):
+        raise SpecError("the FIR fit needs non-negative weights, not all zero")
+    ar, ai = a.real * w[:, None], a.imag * w[:, None]
+    gram = a.real.T @ ar + a.imag.T @ ai
+    rhs = ar.T @ np.real(target) + ai.T @ np.imag(target)
+    return np.linalg.solve(gram, rhs)
+
+
+def accepted(g: np.ndarray, margin: float, growth_tolerance: float) -> np.ndarray:
+    """Where ``g = Q L T_u`` passes eq. 4.9 (:func:`~designer.synthesis.ilc.certificate.rho_and_margin`).
+
+    Parameters
+    ----------
+    g : numpy.ndarray
+        ``Q L T_u`` per frequency.
+    margin : float
+        Normalised margin required where ``|g| >= BAND_GAIN``.
+    growth_tolerance : float
+        ``eps``: ``|1 - g| <= 1 + eps`` everywhere.
+    """
+    rho, mag = np.abs(1 - g), np.abs(g)
+    ok = rho <= 1 + growth_tolerance + 1e-12
+    band = mag >= BAND_GAIN
+    return ok & (~band | (1 - rho >= margin * mag))
+
+
+def largest_certified_scale(gs: list[np.ndarray], margin: float, growth_tolerance: float) -> float:
+    """Largest ``alpha`` in ``[0, 1]`` with ``alpha g`` accepted everywhere for every ``g`` in ``gs`` (bisection).
+
+    The accepted set is star-shaped around 0 (module doc), so acceptance is monotone in ``alpha``.
+
+    Parameters
+    ----------
+    gs : list of numpy.ndarray
+        ``F T_u,i`` of every stable case on its grid.
+    margin : float
+        Normalised margin of the certificate.
+    growth_tolerance : float
+        ``eps`` of the certificate.
+    """
+    def ok(alpha: float) -> bool:
+        return all(bool(np.all(accepted(alpha * g, margin, growth_tolerance))) for g in gs)
+
+    if ok(1.0):
+        return 1.0
+    lo, hi = 0.0, 1.0
+    for _ in range(_BISECT_STEPS):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
+def _worst(ids: tuple[str, ...], f: np.ndarray, g: np.ndarray, margin: float, eps: float) -> tuple[str, float]:
+    """Case and frequency of the largest violation of the shrunk-set inequality (``g``: ``(n_f, n_c)``)."""
+    viol = np.abs(1 - g) + margin * np.abs(g) - 1 - eps - margin * BAND_GAIN
+    if not np.any(viol > 0):
+        return "", float("nan")
+    k, c = np.unravel_index(int(np.argmax(viol)), viol.shape)
+    return ids[c], float(f[k])
+
+
+def robust_fit_design(spec: IlcSpec, loops: IlcLoops) -> FitDesign:
+    """The fitted, scaled and certified learning filter of the module doc.
+
+    Parameters
+    ----------
+    spec : IlcSpec
+        The ``[ilc]`` table (``fit_*`` keys, margin and growth tolerance).
+    loops : IlcLoops
+        Nominal loop and plant cases (certificate grids).
+    """
+    ts, n, p = loops.ts_s, spec.fit_taps, spec.fit_preview_samples
+    n_grid = spec.fit_grid_per_tap * n
+    f = np.linspace(0.0, 0.5 / ts, n_grid)
+    ids, tu = interpolate_cases(loops.cases, f)
+    fit_margin = spec.convergence_margin + spec.fit_margin_pad
+    x_opt = disc_optimum(tu, fit_margin, 0.0, gap_tol=_GAP_TOL).x
+    weight = np.max(np.abs(tu), axis=1) ** 2
+    # bands where even the optimum learns little: F held at 0 there, firmly (near g = 0 the certificate only
+    # tolerates |1 - g| <= 1 + eps, which a fit error of any phase leaves unless it is tiny)
+    held = np.abs(1 - x_opt) > spec.fit_zero_contraction
+    f_opt = np.where(held, 0.0, x_opt / tu[:, 0])
+    weight = np.where(held, spec.fit_zero_weight * weight.max(), weight)
+    stable = [(cid, pair) for cid, pair in loops.cases.items() if pair is not None]
+    m, eps = spec.convergence_margin, spec.growth_tolerance
+    # the cases' grids share many points: the FIR is evaluated once on their union
+    f_all, back = np.unique(np.concatenate([pf for _, (pf, _) in stable]), return_inverse=True)
+    cuts = np.cumsum([pf.size for _, (pf, _) in stable])[:-1]
+    best, rounds = None, []
+    for _ in range(spec.fit_rounds):
+        taps = fit_fir(f, f_opt, weight, n, p, ts)
+        fit = fir_matrix(f, n, p, ts) @ taps
+        g_grid = fit[:, None] * tu
+        on_cases = np.split(fir_response(taps, p, f_all, ts)[back], cuts)
+        gs = [g_grid, *(h * ptu for h, (_, (_, ptu)) in zip(on_cases, stable))]
+        alpha = largest_certified_scale(gs, m, eps)
+        resid = float(np.sqrt(np.sum(weight * np.abs(fit - f_opt) ** 2) / np.sum(weight * np.abs(f_opt) ** 2)))
+        wc, wf = _worst(ids, f, g_grid, m, eps)
+        rounds.append(FitRound(alpha=alpha, residual=resid, worst_case=wc, worst_f_hz=wf))
+        if best is None or alpha > best[0]:
+            best = (alpha, taps)
+        if alpha >= spec.fit_alpha_min:
+            break
+        bad = ~np.all(accepted(g_grid, m, eps), axis=1)
+        weight = np.where(np.convolve(bad, np.ones(5), mode="same") > 0, weight * _REWEIGHT, weight)
+    alpha, taps = best
+    learning = Noncausal(Fir(alpha * taps, ts), p, name="fitted FIR L")
+    cert = convergence_certificate(lambda x: np.ones_like(np.asarray(x, float)), learning.freqresp, loops.cases,
+                                   m, eps)
+    return FitDesign(learning=learning, alpha=alpha, n_grid=n_grid, fit_margin=fit_margin, certificate=cert,
+                     rounds=tuple(rounds), cases_certified=sum(1 for cid, _ in stable if cert.case_passed(cid)),
+                     cases_stable=len(stable))
