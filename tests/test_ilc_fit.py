@@ -7,7 +7,7 @@ import pytest
 from conftest import tol
 
 from designer.synthesis.ilc.certificate import convergence_certificate
-from designer.synthesis.ilc.fit_design import (accepted, fir_matrix, fit_fir, largest_certified_scale,
+from designer.synthesis.ilc.fit_design import (FitSpec, accepted, fir_matrix, fit_fir, largest_certified_scale,
                                                robust_fit_design)
 from designer.synthesis.ilc.loops import IlcLoops
 from designer.synthesis.ilc.spec import IlcSpec
@@ -65,8 +65,8 @@ def _loops():
 
 def test_realised_filter_stays_in_the_certificates_set_on_every_case():
     loops = _loops()
-    spec = IlcSpec(learning_model="robust_fit", fit_taps=41, fit_preview_samples=20)
-    d = robust_fit_design(spec, loops)
+    spec = IlcSpec(learning_model="robust_fit")
+    d = robust_fit_design(spec, loops, FitSpec(n_taps=41, preview_samples=20))
     assert 0 < d.alpha <= 1 and d.all_certified and d.cases_stable == 3
     for cid, pair in loops.cases.items():
         if pair is None:
@@ -85,8 +85,8 @@ def test_realised_filter_stays_in_the_certificates_set_on_every_case():
 
 def test_fit_design_is_deterministic_and_learns():
     loops = _loops()
-    spec = IlcSpec(learning_model="robust_fit", fit_taps=41, fit_preview_samples=20)
-    a, b = robust_fit_design(spec, loops), robust_fit_design(replace(spec), loops)
+    spec, fit = IlcSpec(learning_model="robust_fit"), FitSpec(n_taps=41, preview_samples=20)
+    a, b = robust_fit_design(spec, loops, fit), robust_fit_design(replace(spec), loops, replace(fit))
     assert np.array_equal(a.learning.causal.taps, b.learning.causal.taps)
     f, tu = loops.cases["nominal"]
     low = f < 2000.0

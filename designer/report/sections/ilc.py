@@ -119,8 +119,7 @@ def _bandwidth_hz(f: IlcFilters) -> float | None:
 def _learning_text(r: IlcReport) -> str:
     model = r.spec.learning_model
     if model in ("robust_fir", "robust_fit"):
-        return _fir_text(r) if model == "robust_fir" else fit_text(r.design.deployed.fit, r.spec.fit_taps,
-                                                                    r.spec.fit_preview_samples)
+        return _fir_text(r) if model == "robust_fir" else fit_text(r.design.deployed.fit)
     if model == "nominal":
         return "L = G_ZPET of the nominal closed loop (report 4.2.1)"
     if model == "inverse":

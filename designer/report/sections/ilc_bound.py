@@ -43,19 +43,15 @@ def tradeoff_table(fir: RobustFirDesign) -> Table:
                  "robustness)")
 
 
-def fit_text(fit: FitDesign, n_taps: int, preview_samples: int) -> str:
+def fit_text(fit: FitDesign) -> str:
     """The learning filter of ``learning_model = "robust_fit"`` in words: fit, scale and certificate.
 
     Parameters
     ----------
     fit : FitDesign
         The fitted design.
-    n_taps : int
-        Taps of the FIR.
-    preview_samples : int
-        Its preview [samples].
     """
-    last = fit.rounds[-1]
+    n_taps, preview_samples, last = fit.learning.causal.taps.size, fit.learning.preview_samples, fit.rounds[-1]
     where = (f"; the unscaled fit fails most on {last.worst_case} near {last.worst_f_hz:.0f} Hz"
              if last.worst_case else "")
     return (f"L = noncausal FIR of {n_taps} taps (preview {preview_samples} samples, applied offline between "

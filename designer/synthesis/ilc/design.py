@@ -268,8 +268,9 @@ def _certified(spec: IlcSpec, learning: Noncausal | None, loops: IlcLoops) -> Il
         lifted = filters.case_lifted_norm.get(loops.nominal_id, float("nan"))
     else:
         lifted = lifted_convergence_norm(q, learning, loops.nominal_impulse, loops.lifted_samples)
-    cert = convergence_certificate(filters.q_response, learning.freqresp, loops.cases, spec.convergence_margin,
-                                   spec.growth_tolerance, lifted_norm=lifted)
+    cert = (replace(fit.certificate, lifted_norm=lifted) if fit is not None else  # the same eq. 4.9, Q = 1
+            convergence_certificate(filters.q_response, learning.freqresp, loops.cases, spec.convergence_margin,
+                                    spec.growth_tolerance, lifted_norm=lifted))
     nid = loops.nominal_id
     if not cert.case_passed(nid):
         raise CertificateError(

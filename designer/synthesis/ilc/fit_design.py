@@ -4,25 +4,25 @@ The learning bound (:mod:`designer.synthesis.ilc.bound`) gives, frequency by
 frequency, the ``F = Q L`` nearest to a perfect nominal inverse inside the
 intersection over the stable cases of the convex sets of eq. 4.9. Here that
 ``F`` is computed on a uniform grid for a *shrunk* set (margin
-``convergence_margin + fit_margin_pad``, no growth slack: every point of it
+``convergence_margin + margin_pad``, no growth slack: every point of it
 passes the certificate with room for the fit's error) and realised by a
-noncausal FIR ``F(z) = z^p sum_k f_k z^-k`` of ``fit_taps`` taps and preview
-``p = fit_preview_samples`` fitted by weighted linear least squares (:func:`fit_fir`), with
+noncausal FIR ``F(z) = z^p sum_k f_k z^-k`` of ``n_taps`` taps and preview
+``p`` fitted by weighted linear least squares (:func:`fit_fir`), with
 ``Q_ILC = 1``: ``F`` is the learning filter itself.
 
 The weight is ``max_i |T_u,i|^2`` (the fit's error in ``g = F T_u`` of the
 case where it is largest). Where the optimum's nominal contraction exceeds
-``fit_zero_contraction`` (little to learn, the set near its apex ``F = 0``),
-the target is ``F = 0`` with the weight ``fit_zero_weight`` times the largest
+``zero_contraction`` (little to learn, the set near its apex ``F = 0``),
+the target is ``F = 0`` with the weight ``zero_weight`` times the largest
 one: near ``g = 0`` the certificate accepts only ``|1 - g| <= 1 + eps``, so a
 fit error there must be tiny whatever its phase. The certificate accepts a star-shaped set around
 ``g = 0`` (its convex part contains 0 on its boundary, and near 0 only
 ``|1 - g| <= 1 + eps`` is asked), so ``alpha F`` is certified for every
 ``alpha`` below a largest one, found by bisection on the fitted ``g`` of every
 stable case (:func:`largest_certified_scale`). If that largest scale is below
-``fit_alpha_min``, the frequencies where ``F`` fails are weighted up and ``F``
-refitted, ``fit_rounds`` times at most; the round with the largest scale is
-kept. The chosen ``alpha F`` is certified by
+``alpha_min``, the frequencies where ``F`` fails are weighted up and ``F``
+refitted, ``rounds`` times at most; the round with the largest scale is
+kept. The sizes and tolerances are a :class:`FitSpec` (not ``[ilc]`` keys). The chosen ``alpha F`` is certified by
 :func:`~designer.synthesis.ilc.certificate.convergence_certificate` on every
 case's own grid.
 """
@@ -41,7 +41,7 @@ from designer.synthesis.ilc.certificate import BAND_GAIN, ConvergenceCertificate
 from designer.synthesis.ilc.loops import IlcLoops
 from designer.synthesis.ilc.spec import IlcSpec
 
-__all__ = ["FitRound", "FitDesign", "fir_matrix", "fir_response", "fit_fir", "accepted", "largest_certified_scale",
+__all__ = ["FitSpec", "FitRound", "FitDesign", "fir_matrix", "fir_response", "fit_fir", "accepted", "largest_certified_scale",
            "robust_fit_design"]
 
 #: Bisection steps of the largest certified scale (resolution 2^-30).
@@ -50,6 +50,45 @@ _BISECT_STEPS = 30
 _GAP_TOL = 1e-3
 #: Factor by which the weight grows at the frequencies failing in a refit round.
 _REWEIGHT = 10.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class FitSpec:
+    """Size and tolerances of the fit (module doc).
+
+    Parameters
+    ----------
+    n_taps : int
+        Taps of ``F``.
+    preview_samples : int
+        Preview ``p`` of ``F`` [samples].
+    grid_per_tap : int
+        Points of the uniform fit grid per tap.
+    margin_pad : float
+        The fitted optimum's set has margin ``convergence_margin + margin_pad`` and no growth slack.
+    zero_contraction : float
+        ``F`` is held at 0 where the optimum's nominal contraction exceeds this.
+    zero_weight : float
+        Weight of those bands, over the largest other weight.
+    rounds : int
+        Fits at most (the failing frequencies weighted up in each refit).
+    alpha_min : float
+        Refit while the largest certified scale is below this.
+    """
+
+    n_taps: int = 251
+    preview_samples: int = 125
+    grid_per_tap: int = 3
+    margin_pad: float = 0.1
+    zero_contraction: float = 0.8
+    zero_weight: float = 300.0
+    rounds: int = 4
+    alpha_min: float = 0.95
+
+    def __post_init__(self):
+        if not (self.n_taps >= 3 and 0 <= self.preview_samples < self.n_taps and self.grid_per_tap >= 2
+                and self.rounds >= 1 and 0 < self.alpha_min <= 1 and 0 < self.zero_contraction <= 1):
+            raise SpecError(f"invalid FIR fit settings: {self}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -234,47 +273,50 @@ def _worst(ids: tuple[str, ...], f: np.ndarray, g: np.ndarray, margin: float, ep
     return ids[c], float(f[k])
 
 
-def robust_fit_design(spec: IlcSpec, loops: IlcLoops) -> FitDesign:
+def robust_fit_design(spec: IlcSpec, loops: IlcLoops, fit: FitSpec | None = None) -> FitDesign:
     """The fitted, scaled and certified learning filter of the module doc.
 
     Parameters
     ----------
     spec : IlcSpec
-        The ``[ilc]`` table (``fit_*`` keys, margin and growth tolerance).
+        The ``[ilc]`` table (margin and growth tolerance of eq. 4.9).
     loops : IlcLoops
         Nominal loop and plant cases (certificate grids).
+    fit : FitSpec, optional
+        Size and tolerances of the fit (default: :class:`FitSpec`'s).
     """
-    ts, n, p = loops.ts_s, spec.fit_taps, spec.fit_preview_samples
-    n_grid = spec.fit_grid_per_tap * n
+    fit = fit or FitSpec()
+    ts, n, p = loops.ts_s, fit.n_taps, fit.preview_samples
+    n_grid = fit.grid_per_tap * n
     f = np.linspace(0.0, 0.5 / ts, n_grid)
     ids, tu = interpolate_cases(loops.cases, f)
-    fit_margin = spec.convergence_margin + spec.fit_margin_pad
+    fit_margin = spec.convergence_margin + fit.margin_pad
     x_opt = disc_optimum(tu, fit_margin, 0.0, gap_tol=_GAP_TOL).x
     weight = np.max(np.abs(tu), axis=1) ** 2
     # bands where even the optimum learns little: F held at 0 there, firmly (near g = 0 the certificate only
     # tolerates |1 - g| <= 1 + eps, which a fit error of any phase leaves unless it is tiny)
-    held = np.abs(1 - x_opt) > spec.fit_zero_contraction
+    held = np.abs(1 - x_opt) > fit.zero_contraction
     f_opt = np.where(held, 0.0, x_opt / tu[:, 0])
-    weight = np.where(held, spec.fit_zero_weight * weight.max(), weight)
+    weight = np.where(held, fit.zero_weight * weight.max(), weight)
     stable = [(cid, pair) for cid, pair in loops.cases.items() if pair is not None]
     m, eps = spec.convergence_margin, spec.growth_tolerance
     # the cases' grids share many points: the FIR is evaluated once on their union
     f_all, back = np.unique(np.concatenate([pf for _, (pf, _) in stable]), return_inverse=True)
     cuts = np.cumsum([pf.size for _, (pf, _) in stable])[:-1]
     best, rounds = None, []
-    for _ in range(spec.fit_rounds):
+    for _ in range(fit.rounds):
         taps = fit_fir(f, f_opt, weight, n, p, ts)
-        fit = fir_matrix(f, n, p, ts) @ taps
-        g_grid = fit[:, None] * tu
+        resp = fir_matrix(f, n, p, ts) @ taps
+        g_grid = resp[:, None] * tu
         on_cases = np.split(fir_response(taps, p, f_all, ts)[back], cuts)
         gs = [g_grid, *(h * ptu for h, (_, (_, ptu)) in zip(on_cases, stable))]
         alpha = largest_certified_scale(gs, m, eps)
-        resid = float(np.sqrt(np.sum(weight * np.abs(fit - f_opt) ** 2) / np.sum(weight * np.abs(f_opt) ** 2)))
+        resid = float(np.sqrt(np.sum(weight * np.abs(resp - f_opt) ** 2) / np.sum(weight * np.abs(f_opt) ** 2)))
         wc, wf = _worst(ids, f, g_grid, m, eps)
         rounds.append(FitRound(alpha=alpha, residual=resid, worst_case=wc, worst_f_hz=wf))
         if best is None or alpha > best[0]:
             best = (alpha, taps)
-        if alpha >= spec.fit_alpha_min:
+        if alpha >= fit.alpha_min:
             break
         bad = ~np.all(accepted(g_grid, m, eps), axis=1)
         weight = np.where(np.convolve(bad, np.ones(5), mode="same") > 0, weight * _REWEIGHT, weight)

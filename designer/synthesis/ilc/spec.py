@@ -28,7 +28,7 @@ class IlcSpec:
         "full", doc="L = ZPET of the full nominal-plant closed loop, of eq. 3.28's nominal loop (the report), the "
                     "two-sided stable inverse of the full nominal-plant loop (offline; L T_u = 1 for that plant), "
                     "the FIR of fir_taps taps chosen with Q_ILC by a second-order cone program over every stable "
-                    "plant case, or the FIR of fit_taps taps fitted by least squares to the learning bound's optimal "
+                    "plant case, or a long FIR fitted by least squares to the learning bound's optimal "
                     "F = Q L over every stable plant case, scaled into its certificate (Q_ILC = 1)")
     deterministic_design: Literal["nominal", "deployed"] = param(
         "nominal", doc="design of the deterministic study (Fig. 4.9, 4.10), the report's disturbance-free nominal "
@@ -57,24 +57,6 @@ class IlcSpec:
                  "Q_ILC candidate meeting it (and certified) is deployed", gt=0.0, max=1.0)
     fir_robust_weight: float = param(1.0, doc="weight of the perturbed cases' contraction in the objective",
                                      min=0.0, max=1e3)
-
-    fit_taps: int = param(251, doc="taps of the fitted FIR learning filter (learning_model 'robust_fit')", min=3,
-                          max=401)
-    fit_preview_samples: int = param(125, doc="preview of the fitted FIR learning filter [samples]", min=0, max=400)
-    fit_grid_per_tap: int = param(3, doc="uniform grid points per tap of the 'robust_fit' least-squares fit", min=2,
-                                  max=64)
-    fit_margin_pad: float = param(
-        0.1, doc="'robust_fit' fits the optimal F of the set with margin convergence_margin + fit_margin_pad and no "
-                  "growth slack (room for the fit's error)", min=0.0, lt=0.9)
-    fit_zero_contraction: float = param(
-        0.8, doc="'robust_fit' holds F at 0 where the optimum's nominal contraction exceeds this (little to learn)",
-        gt=0.0, max=1.0)
-    fit_zero_weight: float = param(300.0, doc="'robust_fit' weight of those bands, over the largest other weight",
-                                   gt=0.0, max=1e8)
-    fit_rounds: int = param(4, doc="'robust_fit' refits with the failing frequencies weighted up, at most", min=1,
-                            max=10)
-    fit_alpha_min: float = param(0.95, doc="'robust_fit' refits while the largest certified scale of F is below this",
-                                 gt=0.0, max=1.0)
 
     def __post_init__(self):
         check_params(self)
