@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -26,6 +27,8 @@ from designer.plants.spec import PlantModel
 from designer.report.sections import dob_joint as report
 from designer.simulation.engine import LoopSimulator
 from designer.synthesis.dob.joint.deploy import DeployedDesign, study_designs
+from designer.synthesis.dob.joint.global_study import GlobalStudy, design_params, global_study
+from designer.synthesis.dob.joint.robust import joint_problem
 from designer.synthesis.dob.joint.study import JointStudy, StudyRow, search_jointly
 from designer.synthesis.zpet import zpet_for_loop
 
@@ -95,6 +98,19 @@ def _coefficients(data: JointStudy, plant: PlantModel) -> dict:
     return {"dob_joint": out} if out else {}
 
 
+def _global(ctx: RunContext, plant: PlantModel) -> GlobalStudy:
+    """The global feasibility search at ``global_target_hz`` on the dob stage's search, from its deployed design."""
+    prob = ctx.problem
+    dspec = prob.section("dob")
+    spec = replace(prob.section("dob_joint"), margin=dspec.margin, verify_factor=dspec.verify_factor)
+    dob = ctx.data("dob")
+    cases = list(dob.cases)
+    problem = joint_problem(plant, spec, prob.section("shaping"),
+                            dspec.sensitivity_peak_max_db - dspec.sensitivity_guard_db, cases)
+    starts = [design_params(problem, dob.joint.design)] if dob.joint is not None else []
+    return global_study(problem, spec, spec.global_target_hz, starts, cases, plant.nominal_gain, plant.ts_s)
+
+
 def run(ctx: RunContext) -> StageOutput:
     """Nominal and robust structure searches, table reproduction, certificates, curves, consequence study."""
     prob = ctx.problem
@@ -108,7 +124,13 @@ def run(ctx: RunContext) -> StageOutput:
         deployed = study_designs(plant, ctx.data("dob"), search, spec, prob.section("loop"), prob.section("dob"))
         study, n_seeds = _simulate(ctx, plant, deployed)
         times["study_s"] = time.perf_counter() - t3
-    data = JointStudy(search=search, study=study, n_seeds=n_seeds, times_s=times)
+    glob = None
+    if spec.global_target_hz is not None and plant.has_model:
+        t4 = time.perf_counter()
+        ctx.progress.step(f"global search at {spec.global_target_hz:g} Hz")
+        glob = _global(ctx, plant)
+        times["global_s"] = time.perf_counter() - t4
+    data = JointStudy(search=search, study=study, n_seeds=n_seeds, times_s=times, global_search=glob)
     return StageOutput(summary=report.summary_dict(data, spec), coefficients=_coefficients(data, plant),
                        section=report.section(data, spec, plant, TITLE), certificates=report.certificates(data),
                        published=report.published(data, spec), headline=report.headline(data), data=data)

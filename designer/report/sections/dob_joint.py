@@ -96,7 +96,33 @@ def summary_dict(data: JointStudy, spec: DobJointSpec) -> dict:
              "std_error_tp": _num(r.std_error_tp), "max_error_per_seed_tp": list(r.max_error_per_seed_tp),
              "std_error_per_seed_tp": list(r.std_error_per_seed_tp), "s_dob_peak_db": _num(r.s_dob_peak_db),
              "note": r.note} for r in data.study]}
-    return {"dob": out}
+    glob = _global_dict(data)
+    return {"dob": out} | ({"dob_joint": {"global": glob}} if glob is not None else {})
+
+
+def _global_dict(data: JointStudy) -> dict | None:
+    """The ``dob_joint.global`` keys: per structure tried, its smallest violation and largest feasible cutoff."""
+    g = data.global_search
+    if g is None:
+        return None
+    cands = data.search.nominal.candidates
+    full = {r.structure for r in g.searched}
+
+    def row(r, run):
+        st = r.structure
+        return {"structure": st.describe(cands), "notches_hz": [cands[i].f_hz for i in st.modes],
+                "delay_steps": st.delay, "q_family": st.family, "run": run, "violation": r.violation,
+                "feasible_q_cutoff_hz": r.feasible_hz, "evaluations": r.evaluations, "time_s": r.time_s}
+
+    b, c = g.best, g.certificate
+    return {"target_hz": g.target_hz, "reached": g.reached, "best_violation": _num(g.best_violation),
+            "excluded_by_bound": g.excluded, "n_screened": len(g.screened), "n_searched": len(g.searched),
+            "time_s": g.time_s, "best_feasible_q_cutoff_hz": None if b is None else b.q_cutoff_hz,
+            "best_feasible_structure": None if b is None else b.label.split(": ", 1)[1],
+            "best_cases_certified": None if c is None else c.cases_passed,
+            "cases_total": None if c is None else len(c.cases),
+            "structures": [row(r, "full") for r in g.searched]
+            + [row(r, "screen") for r in g.screened if r.structure not in full]}
 
 
 def headline(data: JointStudy) -> list[str]:
@@ -114,6 +140,11 @@ def headline(data: JointStudy) -> list[str]:
     if r is not None:
         out.append(f"dob_joint: robust {r.best.q_cutoff_hz:.0f} Hz over {r.n_plants} plants "
                    f"({s.robust_cert.cases_passed}/{len(s.robust_cert.cases)} certified)")
+    g = data.global_search
+    if g is not None:
+        out.append(f"dob_joint: global search at {g.target_hz:g} Hz: "
+                   + ("a design found" if g.reached else f"none found (smallest violation {g.best_violation:+.3f}")
+                   + ("" if g.reached or g.best is None else f"; best feasible {g.best.q_cutoff_hz:.0f} Hz)"))
     return out
 
 
@@ -234,8 +265,51 @@ def _text(data: JointStudy, spec: DobJointSpec) -> Text:
            f"{s.robust_cert.factor}x grid for {s.robust_cert.cases_passed}/{len(s.robust_cert.cases)} "
            f"cases (max |Q Delta| {s.robust_cert.max_peak:.4f}). The report's design, robustly: "
            f"{rob.reference.q_cutoff_hz if rob.reference else float('nan'):.1f} Hz." if rob is not None else "")
+        + _global_text(data)
         + "\n\nStage time: " + ", ".join(f"{k.removesuffix('_s').replace('_', ' ')} {v:.1f} s"
                                           for k, v in data.times_s.items()) + ".")
+
+
+def _global_text(data: JointStudy) -> str:
+    """The global feasibility search in words (empty when not asked)."""
+    g = data.global_search
+    if g is None:
+        return ""
+    n_full = len(g.searched)
+    head = (f"\n\nGlobal search at f_c = {g.target_hz:g} Hz (the deployed DOB's search grid over every case, both "
+            f"limits: |Q Delta_bar| <= 1 - margin and |S_DOB| at most its limit less the guard). For a fixed cutoff "
+            f"each structure is a feasibility problem in its notch parameters; the largest normalised violation "
+            f"v = max over cases and points of max(|Q Delta_bar| / (1 - margin), |S_DOB| / s_max) - 1 is minimised "
+            f"by differential evolution (fixed seed, the population seeded with the deployed design, the other "
+            f"notches off), on a growing point set checked on the whole grid. {g.excluded} structures are "
+            f"excluded by their whole-box small-gain bound; the other {len(g.screened)} had a short run, the "
+            f"{n_full} with the smallest violation a full run and, when it found no design, a bisection of f_c "
+            f"below the target ({g.time_s:.0f} s). ")
+    if g.reached:
+        return head + "A design meeting both limits at the target was found (table)."
+    b, c = g.best, g.certificate
+    tail = (f"No structure reached it: the smallest violation found is {g.best_violation:+.4f}. This is the "
+            f"evidence of a search, not a proof (the branch and bound of the dob stage decides that). ")
+    if b is not None:
+        tail += (f"The largest feasible cutoff found is {b.q_cutoff_hz:.1f} Hz ({b.label.split(': ', 1)[1]}; "
+                 f"small-gain certificate on the {c.factor}x grid: {c.cases_passed}/{len(c.cases)} cases).")
+    return head + tail
+
+
+def _global_table(data: JointStudy) -> list[Table]:
+    """The full runs of the global search: violation at the target and largest feasible cutoff per structure."""
+    g = data.global_search
+    if g is None or not g.screened:
+        return []
+    cands = data.search.nominal.candidates
+    full = {r.structure for r in g.searched}
+    rest = [r for r in sorted(g.screened, key=lambda r: r.violation) if r.structure not in full][:1]
+    rows = tuple((r.structure.describe(cands), run, r.violation, r.feasible_hz, r.evaluations, r.time_s)
+                 for run, rs in (("full", g.searched), ("screen", rest)) for r in rs)
+    return [Table(("structure", "run", f"violation v at {g.target_hz:g} Hz", "largest feasible f_c found [Hz]",
+                   "designs evaluated", "time [s]"), rows,
+                  f"Global search at {g.target_hz:g} Hz per structure (v <= 0: a design meets both limits; "
+                  f"the last row: the best structure of the screening not searched in full)")]
 
 
 def _short(d: JointDesign | None) -> str:
@@ -329,5 +403,6 @@ def section(data: JointStudy, spec: DobJointSpec, plant: PlantModel, title: str)
     title : str
         Section title.
     """
-    blocks = [_text(data, spec)] + _search_tables(data, spec) + _design_tables(data) + figures(data, spec, plant)
+    blocks = ([_text(data, spec)] + _search_tables(data, spec) + _design_tables(data) + _global_table(data)
+              + figures(data, spec, plant))
     return ReportSection(title, tuple(blocks))

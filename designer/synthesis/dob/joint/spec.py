@@ -122,6 +122,18 @@ class DobJointSpec:
                                            "out of reach, pooled over the structures and spent on the highest bound "
                                            "first (a structure not refuted within them stays open with its bound)",
                                   min=1, max=10_000_000)
+    global_target_hz: float | None = param(None, doc="side study: global search (differential evolution, fixed "
+                                                     "seed) of each structure's notch parameters for a design at "
+                                                     "this equivalent cutoff under both DOB limits, and bisection "
+                                                     "below it when none is found (none: not run)", unit="Hz", gt=0)
+    global_structures: int = param(8, doc="global search: structures searched in full (the best of a short "
+                                          "screening run of every structure whose bound reaches the target)",
+                                   min=1, max=10_000)
+    global_seed: int = param(1, doc="global search: seed of every evolution", min=0)
+    global_maxiter: int = param(120, doc="global search: generations per round (screening: a fifth)", min=1,
+                                max=100_000)
+    global_bisect_steps: int = param(4, doc="global search: bisection steps in ln f_c below the target", min=0,
+                                     max=50)
     study: bool = param(True, doc="run the single-spiral consequence study of the designs")
     study_cutoff_fractions: tuple[float, ...] = param((0.5, 0.75), doc="the joint designs are also studied with "
                                                                      "their Q cutoff scaled by these factors "

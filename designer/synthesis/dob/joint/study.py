@@ -32,6 +32,7 @@ from designer.plants.spec import PlantModel
 from designer.synthesis.dob.controller import DobController
 from designer.synthesis.dob.joint.certify import DesignCertificate, certify_design
 from designer.synthesis.dob.joint.evaluate import design_grid, log_design_grid
+from designer.synthesis.dob.joint.global_study import GlobalStudy
 from designer.synthesis.dob.joint.search import StructureProblem, fixed_design
 from designer.synthesis.dob.joint.spec import Candidate, DobJointSpec, JointDesign, SearchResult, candidate_modes
 from designer.synthesis.dob.notch import Notch
@@ -112,6 +113,7 @@ class JointSearch:
     returned_certs: tuple[DesignCertificate, ...]
     cases: tuple[tuple[str, DiscretePlant], ...] = field(default=(), repr=False)
     times_s: Mapping[str, float] = field(default_factory=dict, compare=False)
+    global_search: GlobalStudy | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "times_s", MappingProxyType(dict(self.times_s)))
@@ -173,12 +175,16 @@ class JointStudy:
         Disturbance seeds of the study.
     times_s : Mapping[str, float]
         Wall time of every part of the stage [s] (the search's and ``study_s``).
+    global_search : GlobalStudy or None
+        The global feasibility search at ``[dob_joint] global_target_hz`` over the deployed DOB's search
+        (:func:`~designer.synthesis.dob.joint.global_study.global_study`; ``None``: not asked).
     """
 
     search: JointSearch
     study: tuple[StudyRow, ...] = ()
     n_seeds: int = 0
     times_s: Mapping[str, float] = field(default_factory=dict, compare=False)
+    global_search: GlobalStudy | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "times_s", MappingProxyType(dict(self.times_s)))
