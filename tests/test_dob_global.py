@@ -93,3 +93,32 @@ def test_feasible_cutoff_found_meets_both_limits(small):
     assert not r.reached and r.violation > 0
     assert fc0 <= r.feasible_hz < 3.0 * fc0
     assert _independent_v(pr, ST, np.asarray(r.feasible_params), r.feasible_hz) <= 1e-8
+
+
+def test_global_study_summary_and_words(small):
+    """``dob_joint.global.*`` lists every structure tried with its violation and feasible cutoff; the words agree."""
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    from designer.plants.spec import PlantSpec as _PS
+    from designer.report.sections.dob_joint import _global_dict, _global_table, _global_text
+    from designer.synthesis.dob.joint.global_study import global_study
+
+    pr = small
+    plant = build_plant(_PS(), TS)
+    p0 = pr.ev.params(x=np.array([0.3, 0.2]), z=np.array([0.02, 0.01]))[0]
+    fc0 = float(pr.ev.evaluate(ST, p0[None])[1][0])
+    spec = replace(pr.spec, global_structures=2, global_maxiter=10, global_bisect_steps=2)
+    g = global_study(pr, spec, 2.0 * fc0, [p0], [("nominal", plant.discrete)], plant.nominal_gain, TS)
+    assert len(g.searched) == min(2, len(g.screened)) and g.excluded + len(g.screened) == 8
+    data = SimpleNamespace(global_search=g, search=SimpleNamespace(nominal=SimpleNamespace(candidates=pr.cands)))
+    s = _global_dict(data)
+    assert s["n_screened"] == len(g.screened) and len(s["structures"]) == len(g.screened)
+    assert s["reached"] == g.reached and s["best_violation"] == pytest.approx(g.best_violation, rel=1e-12)
+    assert all((e["violation"] <= 0) or e["feasible_q_cutoff_hz"] < 2.0 * fc0 for e in s["structures"])
+    if g.best is not None:
+        assert s["best_cases_certified"] == g.certificate.cases_passed and s["cases_total"] == 1
+    text = _global_text(data)
+    assert f"Global search at f_c = {2.0 * fc0:g} Hz" in text
+    assert ("No structure reached it" in text) == (not g.reached)
+    assert len(_global_table(data)[0].rows) >= len(g.searched)

@@ -133,3 +133,25 @@ def test_reach_summary_and_words_name_the_bound_and_the_limit(small):
     text = _reach_text(j)
     assert "Target cutoff 2900 Hz" in text
     assert ("not proved out of reach" in text) == (not r.proved_impossible)
+
+
+def test_band_local_proof_is_valid_and_not_vacuous(small):
+    """On the points of one band only: refuted boxes hold no design at the target; a feasible design's box stays open."""
+    pr, _ = small
+    rng = np.random.default_rng(12)
+    st = Structure((0, 1), 3, "binomial3")
+    fub = float(pr.bounds.structure_bound(st.modes, ["binomial3"], [st.delay])[1][0, 0])
+    whole = BoxRefuter(pr.bounds, S_DB)
+    root = whole.root_box(st.modes)
+    p = _sample(pr, st, root, 300, rng)
+    fc = pr.ev.evaluate(st, p)[1]
+    k = int(np.argmax(fc))
+    band = (0.5 * fc[k], 3.0 * fc[k])
+    ref = BoxRefuter(pr.bounds, S_DB, band_hz=band)
+    assert ref.points(st, root)[0].size < whole.points(st, root)[0].size
+    r = ref.refute(st, fc[k] * (1 - 1e-6), fub, max_leaves=200)
+    assert not r.refuted and r.bound_hz >= fc[k] * (1 - 1e-6)
+    target = 0.9 * fub
+    r = ref.refute(st, target, fub, max_leaves=800, keep_leaves=True)
+    for b in r.refuted_boxes[:: max(1, len(r.refuted_boxes) // 40)]:
+        assert np.max(_cutoffs(pr, st, b, 40, rng)) < target

@@ -38,6 +38,7 @@ import numpy as np
 from scipy.optimize import differential_evolution
 
 from designer.lti._common import frozen_array
+from designer.synthesis.dob.joint.evaluate import notch_response
 from designer.synthesis.dob.joint.evaluator import StructureEvaluator
 from designer.synthesis.dob.joint.qfamily import q_family
 from designer.synthesis.dob.joint.spec import Structure
@@ -79,6 +80,7 @@ class ViolationProblem:
         self.hi = np.concatenate([np.log(np.maximum(zi, sp.x_max)), np.ones(self.k),
                                   np.full(self.k, 1 + sp.centre_range)])
         self._zi, self._zmax = zi, sp.zeta_max
+        self._unique: dict = {}
         if not ev.tune_zeta:
             self.hi[self.k:2 * self.k] = 0.0
         if not ev.tune_centre:
@@ -117,6 +119,18 @@ class ViolationProblem:
         t = np.where(span > 0, (np.log(np.maximum(z, self._zi)) - lz0) / np.where(span > 0, span, 1.0), 0.0)
         return np.clip(np.concatenate([np.log(x), t, c]), self.lo, self.hi)
 
+    def _response(self, p: np.ndarray, idx: np.ndarray | None) -> np.ndarray:
+        """``G_s`` of the batch at the points ``idx``, evaluated once per distinct frequency (the plants share most)."""
+        key = None if idx is None else idx.tobytes()
+        if key not in self._unique:
+            th = self.ev.grid.theta if idx is None else self.ev.grid.theta[idx]
+            uth, inv = np.unique(th, return_inverse=True)
+            self._unique = {key: (uth, inv, (np.cos(uth), np.sin(uth)))}
+        uth, inv, trig = self._unique[key]
+        ev, ii = self.ev, list(self.st.modes)
+        g = notch_response(uth, ev.f_mode[ii] * p[:, 2, ii], p[:, 1, ii], p[:, 0, ii], ev.ts, trig)
+        return g[:, inv]
+
     def violation(self, p: np.ndarray, idx: np.ndarray | None = None, per_point: bool = False) -> np.ndarray:
         """``v`` of a batch ``p`` (B, 3, C) on the points ``idx`` (default all): ``(B,)``, or ``(B, n)`` per point.
 
@@ -130,7 +144,7 @@ class ViolationProblem:
             Return the normalised violation at every point instead of its maximum.
         """
         sel = slice(None) if idx is None else idx
-        gs = self.ev.response(self.st.modes, p, idx=idx)
+        gs = self._response(p, idx)
         dc = self._rot[sel][None, :] * gs - 1.0
         qz = self._qz[sel][None, :]
         sg = self._qabs[sel][None, :] * np.abs(dc)

@@ -105,11 +105,19 @@ class BoxRefuter:
         The bounds of the search (grid subset, evaluator, box).
     s_max_db : float or None
         ``|S_DOB|`` limit [dB] of the proof (``None``: the small gain only).
+    band_hz : (float, float), optional
+        Prove on the points of the bound grid in this band only (a subset: every proof stays valid); the
+        notches far from the band have narrow envelopes there, so the splits go to those near it.
     """
 
-    def __init__(self, bounds: StructureBounds, s_max_db: float | None) -> None:
+    def __init__(self, bounds: StructureBounds, s_max_db: float | None,
+                 band_hz: tuple[float, float] | None = None) -> None:
         ev, g = bounds.ev, bounds.grid
         self.ev = ev
+        self.in_band = (np.ones(g.size, bool) if band_hz is None
+                        else (g.f_hz >= float(band_hz[0])) & (g.f_hz <= float(band_hz[1])))
+        if not np.any(self.in_band):
+            raise ValueError(f"BoxRefuter: no point of the bound grid in the band {band_hz} Hz")
         self.s = 0.0 if s_max_db is None else float(10.0 ** (s_max_db / 20.0))
         self.uth = np.ascontiguousarray(bounds.unique_theta, float)
         self.uidx = np.ascontiguousarray(bounds.unique_index, np.int64)
@@ -182,7 +190,7 @@ class BoxRefuter:
         fam = q_family(st.family)
         keep = np.sqrt(fam.g_peak) * far > self.ev.bound * (1 - 1e-9)
         keep[::thin] = True
-        k = np.flatnonzero(keep)
+        k = np.flatnonzero(keep & self.in_band)
         return (self.wn[k], np.ascontiguousarray((1 + st.delay) * self.theta[k]), self.r_abs[k],
                 np.ascontiguousarray(self.r_arg[k] + st.delay * self.theta[k]), self.uidx[k],
                 np.arange(k.size, dtype=np.int64))
