@@ -20,16 +20,24 @@ from dataclasses import replace
 
 import numpy as np
 
+from designer.errors import InfeasibleDesignError
 from designer.export.coefficients import filter_record
+from designer.lti.convert import to_sos
 from designer.pipeline.context import RunContext
 from designer.pipeline.outputs import StageOutput
 from designer.plants.spec import PlantModel
 from designer.report.sections import dob_joint as report
 from designer.simulation.engine import LoopSimulator
+from designer.synthesis.dob.controller import DobController, nominal_double_integrator
+from designer.synthesis.dob.deployed import sdob_peaks_db
+from designer.synthesis.dob.design import design_loop_pd
 from designer.synthesis.dob.joint.deploy import DeployedDesign, study_designs
 from designer.synthesis.dob.joint.global_study import GlobalStudy, design_params, global_study
 from designer.synthesis.dob.joint.robust import joint_problem
 from designer.synthesis.dob.joint.study import JointStudy, StudyRow, search_jointly
+from designer.synthesis.dob.joint.spec import DobJointSpec
+from designer.synthesis.dob.pd import LoopSpec, check_loop
+from designer.synthesis.dob.q_cutoff import DobSpec
 from designer.synthesis.zpet import zpet_for_loop
 
 NAME = "dob_joint"
@@ -108,7 +116,33 @@ def _global(ctx: RunContext, plant: PlantModel) -> GlobalStudy:
     problem = joint_problem(plant, spec, prob.section("shaping"),
                             dspec.sensitivity_peak_max_db - dspec.sensitivity_guard_db, cases)
     starts = [design_params(problem, dob.joint.design)] if dob.joint is not None else []
-    return global_study(problem, spec, spec.global_target_hz, starts, cases, plant.nominal_gain, plant.ts_s)
+    g = global_study(problem, spec, spec.global_target_hz, starts, cases, plant.nominal_gain, plant.ts_s)
+    return _loop_check(g, plant, cases, spec, prob.section("loop"), dspec) if g.best is not None else g
+
+
+def _loop_check(g: GlobalStudy, plant: PlantModel, cases: list, spec: DobJointSpec, loop_spec: LoopSpec,
+                dob_spec: DobSpec) -> GlobalStudy:
+    """The global search's best design with the deployed DOB's other certificates (dense ``|S_DOB|``, PD, poles).
+
+    Its PD is designed under ``[loop]`` on every case and the closed-loop poles of every case are checked,
+    as for the deployed DOB.
+    """
+    ts, k0 = plant.ts_s, plant.nominal_gain
+    d = g.best
+    s_db = max(sdob_peaks_db(d, cases, k0, ts, spec))
+    gsd = d.shaping(ts)[1]
+    gs_sos = to_sos(gsd) if gsd is not None else None
+    q, nominal = d.q(ts), nominal_double_integrator(k0, ts, d.delay_steps)
+    ls = replace(loop_spec, margins_over="all_cases")
+    try:
+        pd = design_loop_pd(plant, cases, q, nominal, shaping=gs_sos, notch=None, loop_spec=ls, dob_spec=dob_spec,
+                            label="global search")
+    except InfeasibleDesignError as exc:
+        return replace(g, s_dob_peak_db=s_db, loop_note=f"no PD meets [loop]: {exc}")
+    loop = check_loop(DobController(pd.pd, q, nominal, shaping=gs_sos, label="shaped"), cases, "global search", ls,
+                      dob_spec)
+    return replace(g, s_dob_peak_db=s_db, loop_stable=loop.n_stable, loop_total=loop.n_total,
+                   loop_note=f"PD crossover {pd.crossover_hz:.0f} Hz")
 
 
 def run(ctx: RunContext) -> StageOutput:

@@ -121,6 +121,8 @@ def _global_dict(data: JointStudy) -> dict | None:
             "best_feasible_structure": None if b is None else b.label.split(": ", 1)[1],
             "best_cases_certified": None if c is None else c.cases_passed,
             "cases_total": None if c is None else len(c.cases),
+            "best_s_dob_peak_db": None if g.s_dob_peak_db is None else _num(g.s_dob_peak_db),
+            "best_loop_stable_cases": g.loop_stable, "best_loop_cases": g.loop_total,
             "structures": [row(r, "full") for r in g.searched]
             + [row(r, "screen") for r in g.screened if r.structure not in full]}
 
@@ -292,7 +294,11 @@ def _global_text(data: JointStudy) -> str:
             f"evidence of a search, not a proof (the branch and bound of the dob stage decides that). ")
     if b is not None:
         tail += (f"The largest feasible cutoff found is {b.q_cutoff_hz:.1f} Hz ({b.label.split(': ', 1)[1]}; "
-                 f"small-gain certificate on the {c.factor}x grid: {c.cases_passed}/{len(c.cases)} cases).")
+                 f"small-gain certificate on the {c.factor}x grid: {c.cases_passed}/{len(c.cases)} cases"
+                 + ("" if g.s_dob_peak_db is None else f", largest |S_DOB| {g.s_dob_peak_db:.2f} dB")
+                 + (f"; its PD under [loop] on every case: {g.loop_stable}/{g.loop_total} closed loops stable, "
+                    f"{g.loop_note}" if g.loop_stable is not None else (f"; {g.loop_note}" if g.loop_note else ""))
+                 + ").")
     return head + tail
 
 

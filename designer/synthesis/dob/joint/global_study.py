@@ -63,6 +63,15 @@ class GlobalStudy:
         Its small-gain certificate per case on the dense grid.
     time_s : float
         Wall time [s].
+    s_dob_peak_db : float or None
+        Largest ``|S_DOB|`` of ``best`` over the cases on the dense grid [dB] (set by the caller).
+    loop_stable : int or None
+        Cases whose closed loop with ``best`` and its PD (``[loop]`` limits on every case) is stable
+        (set by the caller; ``None``: no PD meets the limits, or not checked).
+    loop_total : int or None
+        Cases of that check.
+    loop_note : str
+        Why the loop was not checked, or the PD's crossover.
     """
 
     target_hz: float
@@ -72,6 +81,10 @@ class GlobalStudy:
     best: JointDesign | None
     certificate: DesignCertificate | None
     time_s: float
+    s_dob_peak_db: float | None = None
+    loop_stable: int | None = None
+    loop_total: int | None = None
+    loop_note: str = ""
 
     @property
     def reached(self) -> bool:
