@@ -8,7 +8,12 @@ deploys every design of the consequence study with its own PD
 (:func:`designer.synthesis.dob.joint.deploy.study_designs`), runs each
 controller on the noisy single spiral with the same disturbance seeds (as
 the ``spiral`` stage) and hands the result to its report section
-(:mod:`designer.report.sections.dob_joint`). ``data`` is the
+(:mod:`designer.report.sections.dob_joint`). With ``global_target_hz`` it
+also runs the global feasibility search at that cutoff on the deployed DOB's
+search (:func:`designer.synthesis.dob.joint.global_study.global_study`,
+seeded with the dob stage's deployed design) and gives its best design the
+deployed DOB's certificates (dense ``|S_DOB|``, a PD under ``[loop]`` on
+every case, the closed-loop poles). ``data`` is the
 :class:`~designer.synthesis.dob.joint.study.JointStudy`.
 """
 

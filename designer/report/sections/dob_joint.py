@@ -3,7 +3,8 @@
 Turns a :class:`~designer.synthesis.dob.joint.study.JointStudy` into the
 section's text and tables (the fixed-structure table, the trade-off curves,
 the designs side by side, the robust certificate per case, the consequence
-study, the best structures of the branch and bound), its figures
+study, the best structures of the branch and bound, the global search at a
+fixed cutoff per structure), its figures
 (:mod:`~designer.report.sections.dob_joint_figures`), the ``summary.json``
 keys, the certificates and the published numbers beside this run's. Nothing
 is designed again here.
