@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import scipy.signal as sig
 
+from designer._arrays import frozen_array
 from designer.errors import SpecError
 from designer.plants.frd import csv_number, data_rows
 from designer.problem.fields import check_params, param
@@ -271,7 +272,15 @@ class DisturbanceGenerator:
         return _synthetic_sequence(self._rng(0, 1), s.sectors, s.written_in_sigma_track, s.written_in_pp_track)
 
     def repeatable(self) -> np.ndarray:
-        """``nu`` [track] for one trial, identical in every trial."""
+        """``nu`` [track] for one trial, identical in every trial (a writable copy of :attr:`_repeatable`)."""
+        return self._repeatable.copy()
+
+    @cached_property
+    def _repeatable(self) -> np.ndarray:
+        """``nu`` [track], computed once: every trial's :class:`Disturbance` shares this read-only array."""
+        return frozen_array(self._repeatable_values(), name="nu_track")
+
+    def _repeatable_values(self) -> np.ndarray:
         s = self.spec
         t = np.arange(self.n_samples) * self.ts_s
         nu = np.zeros(self.n_samples)
@@ -311,7 +320,7 @@ class DisturbanceGenerator:
                 xi = rng.standard_normal(m_tot)
                 eta += m.amplitude_track * sig.lfilter(b, a, xi)[self._burn_in:]
             eta *= s.flutter_scale
-        return Disturbance(w_a=w, eta_track=eta, nu_track=self.repeatable(), n_track=nn, ts_s=self.ts_s)
+        return Disturbance(w_a=w, eta_track=eta, nu_track=self._repeatable, n_track=nn, ts_s=self.ts_s)
 
     def trials(self, n_trials: int, start: int = 0) -> list[Disturbance]:
         """Trials ``start .. start + n_trials - 1``.

@@ -23,7 +23,8 @@ import scipy.signal as sig
 from designer.errors import SpecError
 from designer.export.records import FixedFir, FixedSos
 
-__all__ = ["to_fixed", "from_fixed", "df1_stages", "df1_filter", "fir_filter_fixed", "truncation_bound"]
+__all__ = ["to_fixed", "from_fixed", "df1_stages", "df1_filter", "fir_filter_fixed", "truncation_bound",
+           "truncation_bounds"]
 
 
 def _wrap(v: int, bits: int) -> int:
@@ -183,13 +184,47 @@ def truncation_bound(fixed: FixedSos, n_samples: int) -> float:
     float
         Bound in full-scale units.
     """
+    return truncation_bounds(fixed, n_samples)[-1]
+
+
+def truncation_bounds(fixed: FixedSos, n_samples: int) -> list[float]:
+    """:func:`truncation_bound` of every leading sub-cascade (stages ``1..k``, ``k = 1..N``) in one pass.
+
+    The response of ``1/A_j`` through the stages after ``j`` passes stage
+    ``k`` on its way to the last one, so its l1 sum at every ``k`` comes with
+    the full cascade's computation: the same filter calls on the same arrays
+    (a cascade filtered section by section is bitwise the cascade filtered at
+    once), added in the same order, so each entry equals
+    :func:`truncation_bound` of that sub-cascade exactly.
+
+    Parameters
+    ----------
+    fixed : FixedSos
+        Quantised cascade.
+    n_samples : int
+        Horizon [samples].
+
+    Returns
+    -------
+    list of float
+        Bound of the sub-cascade ending at stage ``k`` [full scale], for ``k = 1..N``.
+    """
     sec = fixed.float_sections()
+    n_sec = sec.shape[0]
     imp = np.zeros(int(n_samples))
     imp[0] = 1.0
-    total = 0.0
-    for k in range(sec.shape[0]):
-        g = sig.lfilter([1.0], sec[k, 3:], imp)
-        if k + 1 < sec.shape[0]:
-            g = sig.sosfilt(np.array(sec[k + 1:]), g)
-        total += float(np.sum(np.abs(g)))
-    return total * 2.0 ** -(fixed.word_length_bits - 1)
+    sums = [[0.0] * n_sec for _ in range(n_sec)]  # sums[j][k]: l1 of 1/A_j through stages j+1..k
+    for j in range(n_sec):
+        g = sig.lfilter([1.0], sec[j, 3:], imp)
+        sums[j][j] = float(np.sum(np.abs(g)))
+        for k in range(j + 1, n_sec):
+            g = sig.sosfilt(np.array(sec[k:k + 1]), g)
+            sums[j][k] = float(np.sum(np.abs(g)))
+    lsb = 2.0 ** -(fixed.word_length_bits - 1)
+    out = []
+    for k in range(n_sec):
+        total = 0.0
+        for j in range(k + 1):
+            total += sums[j][k]
+        out.append(total * lsb)
+    return out

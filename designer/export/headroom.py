@@ -35,7 +35,8 @@ from typing import Mapping
 import numpy as np
 import scipy.signal as sig
 
-from designer.export.fixedpoint import df1_stages, fir_filter_fixed, from_fixed, to_fixed, truncation_bound
+from designer.export.fixedpoint import (df1_stages, fir_filter_fixed, from_fixed, to_fixed, truncation_bound,
+                                        truncation_bounds)
 from designer.export.forms import firmware_sos, response_errors
 from designer.export.quantize import quantize_fir, quantize_sos
 from designer.export.records import FixedFir, FixedSos, QuantizedFilter, section_pole_radius
@@ -188,14 +189,10 @@ def _quantize_scaled(form: Sos, exps: list[int], spec: ExportSpec, preview: int)
                         spec.post_shift, spec.preserve_structure, preview)
 
 
-def _sub_cascade(fixed: FixedSos, k: int) -> FixedSos:
-    return FixedSos(coefficients=fixed.coefficients[:k], post_shift=fixed.post_shift[:k],
-                    word_length_bits=fixed.word_length_bits, ts_s=fixed.ts_s)
-
-
 def _proven_bounds(fixed: FixedSos, x_max: float, n: int) -> list[float]:
+    """Bound on every stage output: signal part plus the truncation bound of the stages up to it."""
     norms, _ = _partial_l1(fixed.float_sections(), n)
-    return [x_max * nk + truncation_bound(_sub_cascade(fixed, k + 1), n) for k, nk in enumerate(norms)]
+    return [x_max * nk + tb for nk, tb in zip(norms, truncation_bounds(fixed, n))]
 
 
 def _balance(form: Sos, spec: ExportSpec, preview: int, x_max: float,

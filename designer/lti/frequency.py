@@ -10,6 +10,8 @@ with ten times as many points in every part.
 
 from __future__ import annotations
 
+import threading
+from collections import OrderedDict
 from typing import Callable
 
 import numpy as np
@@ -272,8 +274,23 @@ class CachedResponse:
         return out
 
 
+#: Responses :func:`ss_freqresp` keeps (least recently used dropped first).
+_MEMO_MAX = 128
+_MEMO: OrderedDict[tuple, np.ndarray] = OrderedDict()
+_MEMO_LOCK = threading.Lock()
+
+
+def _memo_key(ss: StateSpace, f: np.ndarray) -> tuple:
+    return (ss.ts_s, ss.a.shape, f.shape) + tuple(np.ascontiguousarray(x).tobytes() for x in (ss.a, ss.b, ss.c, ss.d, f))
+
+
 def ss_freqresp(ss: StateSpace, f_hz: npt.ArrayLike) -> np.ndarray:
     """SISO response ``C (zI - A)^-1 B + D`` on ``f_hz`` (see :class:`SchurResponse`).
+
+    The certificates evaluate the same plant cases on the same grid more than
+    once; a :class:`SchurResponse` value depends only on the system and the
+    frequency, so a repeated request (same matrices, same grid) is answered
+    from the last :data:`_MEMO_MAX` responses with the very same numbers.
 
     Parameters
     ----------
@@ -282,4 +299,17 @@ def ss_freqresp(ss: StateSpace, f_hz: npt.ArrayLike) -> np.ndarray:
     f_hz : array_like
         Frequencies [Hz] (at most Nyquist).
     """
-    return SchurResponse(ss)(f_hz)
+    f = check_f_hz(f_hz, ss.ts_s)
+    key = _memo_key(ss, f)
+    with _MEMO_LOCK:
+        hit = _MEMO.get(key)
+        if hit is not None:
+            _MEMO.move_to_end(key)
+    if hit is None:
+        hit = SchurResponse(ss)(f)
+        hit.setflags(write=False)
+        with _MEMO_LOCK:
+            _MEMO[key] = hit
+            while len(_MEMO) > _MEMO_MAX:
+                _MEMO.popitem(last=False)
+    return hit.copy()
