@@ -34,8 +34,8 @@ from pathlib import Path
 import numpy as np
 import scipy.signal as sig
 
-from designer._arrays import frozen_array
 from designer.errors import SpecError
+from designer.lti._common import frozen_array
 from designer.plants.frd import csv_number, data_rows
 from designer.problem.fields import check_params, param
 from designer.problem.spec import Problem
@@ -321,6 +321,16 @@ class DisturbanceGenerator:
                 eta += m.amplitude_track * sig.lfilter(b, a, xi)[self._burn_in:]
             eta *= s.flutter_scale
         return Disturbance(w_a=w, eta_track=eta, nu_track=self._repeatable, n_track=nn, ts_s=self.ts_s)
+
+    def repeatable_only(self) -> Disturbance:
+        """What every trial without the non-repetitive sources sees: ``nu`` (shared, read-only), ``w``, ``eta``, ``n`` zero.
+
+        Its ``nu_track`` is the one every :meth:`trial` carries, so a trial
+        that ignores ``w``, ``eta`` and ``n`` gives the same numbers from this
+        record as from any :meth:`trial` (which draws and filters them).
+        """
+        zero = np.zeros(self.n_samples)
+        return Disturbance(w_a=zero, eta_track=zero, nu_track=self._repeatable, n_track=zero, ts_s=self.ts_s)
 
     def trials(self, n_trials: int, start: int = 0) -> list[Disturbance]:
         """Trials ``start .. start + n_trials - 1``.

@@ -141,6 +141,15 @@ class TrialSetup:
         """
         return self.cache.get(("disturbance", j), lambda: self.disturbances.trial(j))
 
+    def repeatable_disturbance(self) -> Disturbance:
+        """The disturbance of a trial without ``w``, ``eta``, ``n``: ``nu`` alone (memoised, nothing drawn).
+
+        :func:`simulate_trial` with ``nonrepeatable=False`` reads only
+        ``nu_track``, which is the same in every trial, so this gives the
+        numbers of any :meth:`trial_disturbance`.
+        """
+        return self.cache.get(("repeatable",), self.disturbances.repeatable_only)
+
     def initial_state(self, rro_scale: float = 1.0,
                       sim: LoopSimulator | None = None) -> tuple[np.ndarray, np.ndarray] | None:
         """Trial initial state for a given ``nu`` scale (``None``: from rest).
@@ -176,7 +185,7 @@ class TrialSetup:
 
     def _settle(self, loop: LoopSimulator, rro_scale: float) -> tuple[np.ndarray, np.ndarray]:
         """``loop``'s state after the pre-roll: track following the end of ``rro_scale nu`` at rest."""
-        nu = self.trial_disturbance(0).nu_track
+        nu = self.repeatable_disturbance().nu_track
         p = min(self.preroll_samples, nu.size)
         return loop.settle(rro_scale * nu[nu.size - p:])
 
@@ -413,7 +422,8 @@ def run_trials(setup: TrialSetup, law: UpdateLaw, n_trials: int, *, rro_scale: f
     status, message = "ok", ""
     x0 = setup.initial_state(rro_scale, sim)
     for j in range(n_trials):
-        ts = simulate_trial(sim, yd, u, setup.trial_disturbance(trial_offset + j), rro_scale, nonrepeatable, x0)
+        dist = setup.trial_disturbance(trial_offset + j) if nonrepeatable else setup.repeatable_disturbance()
+        ts = simulate_trial(sim, yd, u, dist, rro_scale, nonrepeatable, x0)
         log.trial(j, ts)
         if progress is not None:
             progress.advance()
