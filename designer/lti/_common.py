@@ -7,13 +7,81 @@ from this place.
 
 from __future__ import annotations
 
+import threading
+from collections import OrderedDict
+from collections.abc import Callable, Hashable
+
 import numpy as np
 import numpy.typing as npt
 
 from designer._arrays import frozen_array
 from designer.errors import SampleTimeError, SpecError
 
-__all__ = ["frozen_array", "check_ts", "check_samples", "check_same_ts", "check_f_hz", "ts_label", "conjugate_closed"]
+__all__ = ["frozen_array", "check_ts", "check_samples", "check_same_ts", "check_f_hz", "ts_label", "conjugate_closed",
+           "ResponseMemo", "array_key"]
+
+
+def array_key(*parts: object) -> tuple:
+    """A hashable key of arrays and scalars: each array by its dtype, shape and bytes (its exact values).
+
+    Parameters
+    ----------
+    *parts : object
+        Arrays (or array-likes) and hashable scalars.
+    """
+    out: list[Hashable] = []
+    for x in parts:
+        if isinstance(x, np.ndarray):
+            out.append((x.dtype.str, x.shape, np.ascontiguousarray(x).tobytes()))
+        else:
+            out.append(x)
+    return tuple(out)
+
+
+class ResponseMemo:
+    """The last computed arrays of a pure function, by exact key, up to ``max_bytes`` (least recent dropped).
+
+    For responses computed by the same operations whatever else was computed
+    before: a repeated request is answered with the same numbers, as a fresh
+    writable copy. Thread-safe.
+
+    Parameters
+    ----------
+    max_bytes : int
+        Total size of the stored arrays.
+    """
+
+    def __init__(self, max_bytes: int):
+        self._max = int(max_bytes)
+        self._store: OrderedDict[Hashable, np.ndarray] = OrderedDict()
+        self._bytes = 0
+        self._lock = threading.Lock()
+
+    def get(self, key: Hashable, compute: Callable[[], np.ndarray]) -> np.ndarray:
+        """A copy of the array stored under ``key``, computed by ``compute()`` when missing.
+
+        Parameters
+        ----------
+        key : hashable
+            Exact description of the request (:func:`array_key`).
+        compute : callable
+            Computes the array.
+        """
+        with self._lock:
+            hit = self._store.get(key)
+            if hit is not None:
+                self._store.move_to_end(key)
+        if hit is None:
+            hit = np.array(compute())
+            hit.setflags(write=False)
+            with self._lock:
+                if key not in self._store and hit.nbytes <= self._max:
+                    self._store[key] = hit
+                    self._bytes += hit.nbytes
+                    while self._bytes > self._max:
+                        _, old = self._store.popitem(last=False)
+                        self._bytes -= old.nbytes
+        return hit.copy()
 
 
 def ts_label(ts_s: float | None) -> str:

@@ -10,8 +10,6 @@ with ten times as many points in every part.
 
 from __future__ import annotations
 
-import threading
-from collections import OrderedDict
 from typing import Callable
 
 import numpy as np
@@ -19,7 +17,7 @@ import numpy.typing as npt
 import scipy.linalg as sla
 
 from designer.errors import SpecError
-from designer.lti._common import check_f_hz
+from designer.lti._common import ResponseMemo, array_key, check_f_hz
 from designer.lti.statespace import StateSpace
 
 __all__ = ["log_grid", "densify", "resonance_grid", "pole_frequencies", "ss_freqresp", "SchurResponse",
@@ -274,23 +272,18 @@ class CachedResponse:
         return out
 
 
-#: Responses :func:`ss_freqresp` keeps (least recently used dropped first).
-_MEMO_MAX = 128
-_MEMO: OrderedDict[tuple, np.ndarray] = OrderedDict()
-_MEMO_LOCK = threading.Lock()
-
-
-def _memo_key(ss: StateSpace, f: np.ndarray) -> tuple:
-    return (ss.ts_s, ss.a.shape, f.shape) + tuple(np.ascontiguousarray(x).tobytes() for x in (ss.a, ss.b, ss.c, ss.d, f))
+#: Responses :func:`ss_freqresp` keeps (least recently used dropped first) [bytes].
+_MEMO_BYTES = 64 << 20
+_MEMO = ResponseMemo(_MEMO_BYTES)
 
 
 def ss_freqresp(ss: StateSpace, f_hz: npt.ArrayLike) -> np.ndarray:
     """SISO response ``C (zI - A)^-1 B + D`` on ``f_hz`` (see :class:`SchurResponse`).
 
     The certificates evaluate the same plant cases on the same grid more than
-    once; a :class:`SchurResponse` value depends only on the system and the
-    frequency, so a repeated request (same matrices, same grid) is answered
-    from the last :data:`_MEMO_MAX` responses with the very same numbers.
+    once; a repeated request (the same matrices and grid, compared by their
+    bytes) is answered from the responses kept (:data:`_MEMO_BYTES`) with the
+    numbers computed the first time.
 
     Parameters
     ----------
@@ -300,16 +293,4 @@ def ss_freqresp(ss: StateSpace, f_hz: npt.ArrayLike) -> np.ndarray:
         Frequencies [Hz] (at most Nyquist).
     """
     f = check_f_hz(f_hz, ss.ts_s)
-    key = _memo_key(ss, f)
-    with _MEMO_LOCK:
-        hit = _MEMO.get(key)
-        if hit is not None:
-            _MEMO.move_to_end(key)
-    if hit is None:
-        hit = SchurResponse(ss)(f)
-        hit.setflags(write=False)
-        with _MEMO_LOCK:
-            _MEMO[key] = hit
-            while len(_MEMO) > _MEMO_MAX:
-                _MEMO.popitem(last=False)
-    return hit.copy()
+    return _MEMO.get(array_key(ss.ts_s, ss.a, ss.b, ss.c, ss.d, f), lambda: SchurResponse(ss)(f))

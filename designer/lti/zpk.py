@@ -21,12 +21,17 @@ import numpy.typing as npt
 
 from designer._arrays import frozen_array
 from designer.errors import SpecError
-from designer.lti._common import check_f_hz, check_same_ts, check_ts, conjugate_closed, ts_label
+from designer.lti._common import (ResponseMemo, array_key, check_f_hz, check_same_ts, check_ts, conjugate_closed,
+                                  ts_label)
 
 if TYPE_CHECKING:
     import control
 
 __all__ = ["Zpk"]
+
+#: Responses :meth:`Zpk.freqresp` keeps (least recently used dropped first) [bytes].
+_MEMO_BYTES = 32 << 20
+_MEMO = ResponseMemo(_MEMO_BYTES)
 
 
 def _roots(x: npt.ArrayLike, name: str) -> np.ndarray:
@@ -161,6 +166,12 @@ class Zpk:
             ``H(j 2 pi f)`` or ``H(exp(j 2 pi f ts_s))``.
         """
         f = check_f_hz(f_hz, self.ts_s)
+        # The same filter is evaluated on the same grid by several designs and checks: a repeated request (the
+        # same roots, gain and grid, compared by their bytes) is answered with the numbers computed the first time.
+        key = array_key(self.ts_s, np.array(self.gain), self.zeros, self.poles, f)
+        return _MEMO.get(key, lambda: self._freqresp(f))
+
+    def _freqresp(self, f: np.ndarray) -> np.ndarray:
         if self.ts_s is None:
             return self.evaluate(2j * np.pi * f)
         return self.evaluate(np.exp(2j * np.pi * f * self.ts_s))
