@@ -323,13 +323,13 @@ class DisturbanceGenerator:
         return Disturbance(w_a=w, eta_track=eta, nu_track=self._repeatable, n_track=nn, ts_s=self.ts_s)
 
     def repeatable_only(self) -> Disturbance:
-        """What every trial without the non-repetitive sources sees: ``nu`` (shared, read-only), ``w``, ``eta``, ``n`` zero.
+        """What a trial without the non-repetitive sources sees: ``nu`` (shared, read-only); ``w``, ``eta``, ``n`` zero.
 
         Its ``nu_track`` is the one every :meth:`trial` carries, so a trial
         that ignores ``w``, ``eta`` and ``n`` gives the same numbers from this
         record as from any :meth:`trial` (which draws and filters them).
         """
-        zero = np.zeros(self.n_samples)
+        zero = frozen_array(np.zeros(self.n_samples), name="zero")
         return Disturbance(w_a=zero, eta_track=zero, nu_track=self._repeatable, n_track=zero, ts_s=self.ts_s)
 
     def trials(self, n_trials: int, start: int = 0) -> list[Disturbance]:
