@@ -16,6 +16,8 @@ relative to exact filtering with the quantised coefficients.
 
 from __future__ import annotations
 
+import operator
+
 import numpy as np
 import numpy.typing as npt
 import scipy.signal as sig
@@ -84,14 +86,23 @@ def df1_stages(fixed: FixedSos, x_int: npt.ArrayLike) -> list[np.ndarray]:
     if x and (min(x) < lo or max(x) > hi):
         raise SpecError(f"input samples must be {w}-bit integers")
     outs = []
+    m64, h64, m32, h32 = (1 << 64) - 1, 1 << 63, (1 << 32) - 1, 1 << 31
     for (b0, b1, b2, a1, a2), s in zip(fixed.coefficients.tolist(), fixed.post_shift):
         shift = w - 1 - s
         x1 = x2 = y1 = y2 = 0
         y = []
         for xn in x:
-            acc = _wrap(b0 * xn + b1 * x1 + b2 * x2 + a1 * y1 + a2 * y2, 64)
+            # _wrap(., 64) and _wrap(., 32) written out (the same integers, without a call per sample)
+            acc = (b0 * xn + b1 * x1 + b2 * x2 + a1 * y1 + a2 * y2) & m64
+            if acc >= h64:
+                acc -= 1 << 64
             acc >>= shift  # arithmetic shift (floor), as the C code on Cortex-M
-            yn = _wrap(acc, 32) if w == 32 else min(max(acc, lo), hi)
+            if w == 32:
+                yn = acc & m32
+                if yn >= h32:
+                    yn -= 1 << 32
+            else:
+                yn = min(max(acc, lo), hi)
             x2, x1 = x1, xn
             y2, y1 = y1, yn
             y.append(yn)
@@ -152,9 +163,8 @@ def fir_filter_fixed(fixed: FixedFir, x_int: npt.ArrayLike) -> np.ndarray:
     shift = w - 1 - fixed.shift
     y = []
     for n in range(len(x)):
-        acc = 0
-        for i, hi_ in enumerate(h[: n + 1]):
-            acc += hi_ * x[n - i]
+        # sum over i of h[i] x[n - i]: exact integers, so the order of the sum does not matter
+        acc = sum(map(operator.mul, h[: n + 1], x[n::-1]))
         acc = _wrap(acc, 64) >> shift
         y.append(_wrap(acc, 32) if w == 32 else min(max(acc, lo), hi))
     return np.array(y, dtype=np.int64)
