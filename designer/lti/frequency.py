@@ -17,7 +17,7 @@ import numpy.typing as npt
 import scipy.linalg as sla
 
 from designer.errors import SpecError
-from designer.lti._common import check_f_hz
+from designer.lti._common import ResponseMemo, array_key, check_f_hz
 from designer.lti.statespace import StateSpace
 
 __all__ = ["log_grid", "densify", "resonance_grid", "pole_frequencies", "ss_freqresp", "SchurResponse",
@@ -272,8 +272,18 @@ class CachedResponse:
         return out
 
 
+#: Responses :func:`ss_freqresp` keeps (least recently used dropped first) [bytes].
+_MEMO_BYTES = 64 << 20
+_MEMO = ResponseMemo(_MEMO_BYTES)
+
+
 def ss_freqresp(ss: StateSpace, f_hz: npt.ArrayLike) -> np.ndarray:
     """SISO response ``C (zI - A)^-1 B + D`` on ``f_hz`` (see :class:`SchurResponse`).
+
+    The certificates evaluate the same plant cases on the same grid more than
+    once; a repeated request (the same matrices and grid, compared by their
+    bytes) is answered from the responses kept (:data:`_MEMO_BYTES`) with the
+    numbers computed the first time.
 
     Parameters
     ----------
@@ -282,4 +292,5 @@ def ss_freqresp(ss: StateSpace, f_hz: npt.ArrayLike) -> np.ndarray:
     f_hz : array_like
         Frequencies [Hz] (at most Nyquist).
     """
-    return SchurResponse(ss)(f_hz)
+    f = check_f_hz(f_hz, ss.ts_s)
+    return _MEMO.get(array_key(ss.ts_s, ss.a, ss.b, ss.c, ss.d, f), lambda: SchurResponse(ss)(f))
