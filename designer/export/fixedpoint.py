@@ -16,6 +16,8 @@ relative to exact filtering with the quantised coefficients.
 
 from __future__ import annotations
 
+import operator
+
 import numpy as np
 import numpy.typing as npt
 import scipy.signal as sig
@@ -23,7 +25,8 @@ import scipy.signal as sig
 from designer.errors import SpecError
 from designer.export.records import FixedFir, FixedSos
 
-__all__ = ["to_fixed", "from_fixed", "df1_stages", "df1_filter", "fir_filter_fixed", "truncation_bound"]
+__all__ = ["to_fixed", "from_fixed", "df1_stages", "df1_filter", "fir_filter_fixed", "truncation_bound",
+           "truncation_bounds"]
 
 
 def _wrap(v: int, bits: int) -> int:
@@ -83,14 +86,23 @@ def df1_stages(fixed: FixedSos, x_int: npt.ArrayLike) -> list[np.ndarray]:
     if x and (min(x) < lo or max(x) > hi):
         raise SpecError(f"input samples must be {w}-bit integers")
     outs = []
+    m64, h64, m32, h32 = (1 << 64) - 1, 1 << 63, (1 << 32) - 1, 1 << 31
     for (b0, b1, b2, a1, a2), s in zip(fixed.coefficients.tolist(), fixed.post_shift):
         shift = w - 1 - s
         x1 = x2 = y1 = y2 = 0
         y = []
         for xn in x:
-            acc = _wrap(b0 * xn + b1 * x1 + b2 * x2 + a1 * y1 + a2 * y2, 64)
+            # _wrap(., 64) and _wrap(., 32) written out (the same integers, without a call per sample)
+            acc = (b0 * xn + b1 * x1 + b2 * x2 + a1 * y1 + a2 * y2) & m64
+            if acc >= h64:
+                acc -= 1 << 64
             acc >>= shift  # arithmetic shift (floor), as the C code on Cortex-M
-            yn = _wrap(acc, 32) if w == 32 else min(max(acc, lo), hi)
+            if w == 32:
+                yn = acc & m32
+                if yn >= h32:
+                    yn -= 1 << 32
+            else:
+                yn = min(max(acc, lo), hi)
             x2, x1 = x1, xn
             y2, y1 = y1, yn
             y.append(yn)
@@ -151,9 +163,8 @@ def fir_filter_fixed(fixed: FixedFir, x_int: npt.ArrayLike) -> np.ndarray:
     shift = w - 1 - fixed.shift
     y = []
     for n in range(len(x)):
-        acc = 0
-        for i, hi_ in enumerate(h[: n + 1]):
-            acc += hi_ * x[n - i]
+        # sum over i of h[i] x[n - i]: exact integers, so the order of the sum does not matter
+        acc = sum(map(operator.mul, h[: n + 1], x[n::-1]))
         acc = _wrap(acc, 64) >> shift
         y.append(_wrap(acc, 32) if w == 32 else min(max(acc, lo), hi))
     return np.array(y, dtype=np.int64)
@@ -183,13 +194,47 @@ def truncation_bound(fixed: FixedSos, n_samples: int) -> float:
     float
         Bound in full-scale units.
     """
+    return truncation_bounds(fixed, n_samples)[-1]
+
+
+def truncation_bounds(fixed: FixedSos, n_samples: int) -> list[float]:
+    """:func:`truncation_bound` of every leading sub-cascade (stages ``1..k``, ``k = 1..N``) in one pass.
+
+    The response of ``1/A_j`` through the stages after ``j`` passes stage
+    ``k`` on its way to the last one, so its l1 sum at every ``k`` comes with
+    the full cascade's computation: the same filter calls on the same arrays
+    (a cascade filtered section by section is bitwise the cascade filtered at
+    once), added in the same order, so each entry equals
+    :func:`truncation_bound` of that sub-cascade exactly.
+
+    Parameters
+    ----------
+    fixed : FixedSos
+        Quantised cascade.
+    n_samples : int
+        Horizon [samples].
+
+    Returns
+    -------
+    list of float
+        Bound of the sub-cascade ending at stage ``k`` [full scale], for ``k = 1..N``.
+    """
     sec = fixed.float_sections()
+    n_sec = sec.shape[0]
     imp = np.zeros(int(n_samples))
     imp[0] = 1.0
-    total = 0.0
-    for k in range(sec.shape[0]):
-        g = sig.lfilter([1.0], sec[k, 3:], imp)
-        if k + 1 < sec.shape[0]:
-            g = sig.sosfilt(np.array(sec[k + 1:]), g)
-        total += float(np.sum(np.abs(g)))
-    return total * 2.0 ** -(fixed.word_length_bits - 1)
+    sums = [[0.0] * n_sec for _ in range(n_sec)]  # sums[j][k]: l1 of 1/A_j through stages j+1..k
+    for j in range(n_sec):
+        g = sig.lfilter([1.0], sec[j, 3:], imp)
+        sums[j][j] = float(np.sum(np.abs(g)))
+        for k in range(j + 1, n_sec):
+            g = sig.sosfilt(np.array(sec[k:k + 1]), g)
+            sums[j][k] = float(np.sum(np.abs(g)))
+    lsb = 2.0 ** -(fixed.word_length_bits - 1)
+    out = []
+    for k in range(n_sec):
+        total = 0.0
+        for j in range(k + 1):
+            total += sums[j][k]
+        out.append(total * lsb)
+    return out
