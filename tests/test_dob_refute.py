@@ -153,5 +153,6 @@ def test_band_local_proof_is_valid_and_not_vacuous(small):
     assert not r.refuted and r.bound_hz >= fc[k] * (1 - 1e-6)
     target = 0.9 * fub
     r = ref.refute(st, target, fub, max_leaves=800, keep_leaves=True)
+    assert r.refuted_boxes  # the band's points alone refute sub-boxes
     for b in r.refuted_boxes[:: max(1, len(r.refuted_boxes) // 40)]:
         assert np.max(_cutoffs(pr, st, b, 40, rng)) < target
