@@ -8,7 +8,12 @@ deploys every design of the consequence study with its own PD
 (:func:`designer.synthesis.dob.joint.deploy.study_designs`), runs each
 controller on the noisy single spiral with the same disturbance seeds (as
 the ``spiral`` stage) and hands the result to its report section
-(:mod:`designer.report.sections.dob_joint`). ``data`` is the
+(:mod:`designer.report.sections.dob_joint`). With ``global_target_hz`` it
+also runs the global feasibility search at that cutoff on the deployed DOB's
+search (:func:`designer.synthesis.dob.joint.global_study.global_study`,
+seeded with the dob stage's deployed design) and gives its best design the
+deployed DOB's certificates (dense ``|S_DOB|``, a PD under ``[loop]`` on
+every case, the closed-loop poles). ``data`` is the
 :class:`~designer.synthesis.dob.joint.study.JointStudy`.
 """
 
@@ -16,17 +21,28 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
+from designer.errors import InfeasibleDesignError
 from designer.export.coefficients import filter_record
+from designer.lti.convert import to_sos
 from designer.pipeline.context import RunContext
 from designer.pipeline.outputs import StageOutput
 from designer.plants.spec import PlantModel
 from designer.report.sections import dob_joint as report
 from designer.simulation.engine import LoopSimulator
+from designer.synthesis.dob.controller import DobController, nominal_double_integrator
+from designer.synthesis.dob.deployed import sdob_peaks_db
+from designer.synthesis.dob.design import design_loop_pd
 from designer.synthesis.dob.joint.deploy import DeployedDesign, study_designs
+from designer.synthesis.dob.joint.global_study import GlobalStudy, design_params, global_study
+from designer.synthesis.dob.joint.robust import joint_problem
 from designer.synthesis.dob.joint.study import JointStudy, StudyRow, search_jointly
+from designer.synthesis.dob.joint.spec import DobJointSpec
+from designer.synthesis.dob.pd import LoopSpec, check_loop
+from designer.synthesis.dob.q_cutoff import DobSpec
 from designer.synthesis.zpet import zpet_for_loop
 
 NAME = "dob_joint"
@@ -95,6 +111,45 @@ def _coefficients(data: JointStudy, plant: PlantModel) -> dict:
     return {"dob_joint": out} if out else {}
 
 
+def _global(ctx: RunContext, plant: PlantModel) -> GlobalStudy:
+    """The global feasibility search at ``global_target_hz`` on the dob stage's search, from its deployed design."""
+    prob = ctx.problem
+    dspec = prob.section("dob")
+    spec = replace(prob.section("dob_joint"), margin=dspec.margin, verify_factor=dspec.verify_factor)
+    dob = ctx.data("dob")
+    cases = list(dob.cases)
+    problem = joint_problem(plant, spec, prob.section("shaping"),
+                            dspec.sensitivity_peak_max_db - dspec.sensitivity_guard_db, cases)
+    starts = [design_params(problem, dob.joint.design)] if dob.joint is not None else []
+    g = global_study(problem, spec, spec.global_target_hz, starts, cases, plant.nominal_gain, plant.ts_s)
+    return _loop_check(g, plant, cases, spec, prob.section("loop"), dspec) if g.best is not None else g
+
+
+def _loop_check(g: GlobalStudy, plant: PlantModel, cases: list, spec: DobJointSpec, loop_spec: LoopSpec,
+                dob_spec: DobSpec) -> GlobalStudy:
+    """The global search's best design with the deployed DOB's other certificates (dense ``|S_DOB|``, PD, poles).
+
+    Its PD is designed under ``[loop]`` on every case and the closed-loop poles of every case are checked,
+    as for the deployed DOB.
+    """
+    ts, k0 = plant.ts_s, plant.nominal_gain
+    d = g.best
+    s_db = max(sdob_peaks_db(d, cases, k0, ts, spec))
+    gsd = d.shaping(ts)[1]
+    gs_sos = to_sos(gsd) if gsd is not None else None
+    q, nominal = d.q(ts), nominal_double_integrator(k0, ts, d.delay_steps)
+    ls = replace(loop_spec, margins_over="all_cases")
+    try:
+        pd = design_loop_pd(plant, cases, q, nominal, shaping=gs_sos, notch=None, loop_spec=ls, dob_spec=dob_spec,
+                            label="global search")
+    except InfeasibleDesignError as exc:
+        return replace(g, s_dob_peak_db=s_db, loop_note=f"no PD meets [loop]: {exc}")
+    loop = check_loop(DobController(pd.pd, q, nominal, shaping=gs_sos, label="shaped"), cases, "global search", ls,
+                      dob_spec)
+    return replace(g, s_dob_peak_db=s_db, loop_stable=loop.n_stable, loop_total=loop.n_total,
+                   loop_note=f"PD crossover {pd.crossover_hz:.0f} Hz")
+
+
 def run(ctx: RunContext) -> StageOutput:
     """Nominal and robust structure searches, table reproduction, certificates, curves, consequence study."""
     prob = ctx.problem
@@ -108,7 +163,13 @@ def run(ctx: RunContext) -> StageOutput:
         deployed = study_designs(plant, ctx.data("dob"), search, spec, prob.section("loop"), prob.section("dob"))
         study, n_seeds = _simulate(ctx, plant, deployed)
         times["study_s"] = time.perf_counter() - t3
-    data = JointStudy(search=search, study=study, n_seeds=n_seeds, times_s=times)
+    glob = None
+    if spec.global_target_hz is not None and plant.has_model:
+        t4 = time.perf_counter()
+        ctx.progress.step(f"global search at {spec.global_target_hz:g} Hz")
+        glob = _global(ctx, plant)
+        times["global_s"] = time.perf_counter() - t4
+    data = JointStudy(search=search, study=study, n_seeds=n_seeds, times_s=times, global_search=glob)
     return StageOutput(summary=report.summary_dict(data, spec), coefficients=_coefficients(data, plant),
                        section=report.section(data, spec, plant, TITLE), certificates=report.certificates(data),
                        published=report.published(data, spec), headline=report.headline(data), data=data)
