@@ -127,9 +127,9 @@ def zpet_ilc_variant(base, ctx, spec):
     own closed loop (ZPET of the full nominal-plant loop, the feedforward's
     ZPET of eq. 3.28's nominal loop, or the loop's two-sided stable inverse)
     and ``Q_ILC`` of eq. 4.12 with ``[ilc] q_betas``. ``learning_model =
-    "robust_fir"`` is a design over the plant cases; without the ``ilc``
-    stage the variant then learns with the ZPET of its full loop (its
-    description says so).
+    "robust_fir"`` and ``"robust_fit"`` are designs over the plant cases;
+    without the ``ilc`` stage the variant then learns with the ZPET of its
+    full loop (its description says so).
 
     Parameters
     ----------
@@ -149,7 +149,7 @@ def zpet_ilc_variant(base, ctx, spec):
     ispec = ctx.problem.section("ilc")
     ilc = ctx.data("ilc") if "ilc" in ctx.results else None
     model = ispec.learning_model
-    if model == "robust_fir":  # a design over the plant cases: without them, the ZPET of the full loop
+    if model in ("robust_fir", "robust_fit"):  # designs over the plant cases: without them, the ZPET of the full loop
         ispec, model = replace(ispec, learning_model="full"), "full"
     own = None
     if ilc is None or v.variant_id != "shaped":
