@@ -129,7 +129,7 @@ class DobJointSpec:
     global_structures: int = param(8, doc="global search: structures searched in full (the best of a short "
                                           "screening run of every structure whose bound reaches the target)",
                                    min=1, max=10_000)
-    global_seed: int = param(1, doc="global search: seed of every evolution", min=0)
+    global_seed: int = param(1, doc="global search: seed of every evolution", min=0, max=2**32 - 1)
     global_maxiter: int = param(120, doc="global search: generations per round (screening: a fifth)", min=1,
                                 max=100_000)
     global_bisect_steps: int = param(4, doc="global search: bisection steps in ln f_c below the target", min=0,
