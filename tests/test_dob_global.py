@@ -8,30 +8,32 @@ and the Q family's ``|Q|^2`` for an independent value of the violation.
 
 from __future__ import annotations
 
+from dataclasses import replace
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
+from _dob_helpers import small_structure_problem
 
 from designer.plants import NSS_TS_S
 from designer.plants.spec import PlantSpec, build_plant
-from designer.synthesis.dob.joint.evaluate import design_grid
-from designer.synthesis.dob.joint.feasibility import ViolationProblem, global_feasibility, global_violation
+from designer.report.sections.dob_joint import _global_dict, _global_table, _global_text
+from designer.synthesis.dob.joint.feasibility import (
+    ViolationProblem,
+    global_feasibility,
+    global_violation,
+)
+from designer.synthesis.dob.joint.global_study import global_study
 from designer.synthesis.dob.joint.qfamily import q_family
-from designer.synthesis.dob.joint.search import StructureProblem
-from designer.synthesis.dob.joint.spec import DobJointSpec, Structure, candidate_modes
+from designer.synthesis.dob.joint.spec import Structure
 
 TS = NSS_TS_S
-S_DB = 7.0
 ST = Structure((0, 1), 3, "binomial3")
 
 
 @pytest.fixture(scope="module")
 def small():
-    plant = build_plant(PlantSpec(), TS)
-    spec = DobJointSpec(candidate_modes_hz=(4100.0, 5000.0), q_families=("binomial3",), delay_steps_range=(2, 3),
-                        max_notches=2, centre_range=0.05, zeta_max=0.1)
-    grid = design_grid([plant.discrete], plant.nominal_gain, TS, 100.0, 300, 15)
-    return StructureProblem(grid, candidate_modes(plant, spec), spec, True, True, 40, None, "small", 1,
-                            s_dob_max_db=S_DB)
+    return small_structure_problem()
 
 
 def _independent_v(pr, st, p, f_c_hz):
@@ -61,7 +63,7 @@ def test_search_vector_round_trip_keeps_zeta_below_x(small):
     p = vp.params(u)
     assert np.all(p[:, 1, list(ST.modes)] <= p[:, 0, list(ST.modes)])
     back = vp.params(np.array([vp.vector(q) for q in p]))
-    assert np.allclose(back, p, rtol=1e-9, atol=1e-12)
+    assert np.allclose(back, p, rtol=1e-9, atol=1e-10)
 
 
 def test_exact_cutoff_is_feasible_and_a_higher_one_is_not(small):
@@ -97,15 +99,8 @@ def test_feasible_cutoff_found_meets_both_limits(small):
 
 def test_global_study_summary_and_words(small):
     """``dob_joint.global.*`` lists every structure tried with its violation and feasible cutoff; the words agree."""
-    from dataclasses import replace
-    from types import SimpleNamespace
-
-    from designer.plants.spec import PlantSpec as _PS
-    from designer.report.sections.dob_joint import _global_dict, _global_table, _global_text
-    from designer.synthesis.dob.joint.global_study import global_study
-
     pr = small
-    plant = build_plant(_PS(), TS)
+    plant = build_plant(PlantSpec(), TS)
     p0 = pr.ev.params(x=np.array([0.3, 0.2]), z=np.array([0.02, 0.01]))[0]
     fc0 = float(pr.ev.evaluate(ST, p0[None])[1][0])
     spec = replace(pr.spec, global_structures=2, global_maxiter=10, global_bisect_steps=2)

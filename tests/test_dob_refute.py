@@ -11,27 +11,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _dob_helpers import S_DB, small_structure_problem
 
 from designer.plants import NSS_TS_S
-from designer.plants.spec import PlantSpec, build_plant
-from designer.synthesis.dob.joint.evaluate import design_grid, notch_response
+from designer.synthesis.dob.joint.evaluate import notch_response
 from designer.synthesis.dob.joint.reach import cutoff_reachable
 from designer.synthesis.dob.joint.refute import BoxRefuter
-from designer.synthesis.dob.joint.search import StructureProblem
-from designer.synthesis.dob.joint.spec import DobJointSpec, Structure, candidate_modes
+from designer.synthesis.dob.joint.spec import Structure
 
 TS = NSS_TS_S
-S_DB = 7.0
 
 
 @pytest.fixture(scope="module")
 def small():
-    plant = build_plant(PlantSpec(), TS)
-    spec = DobJointSpec(candidate_modes_hz=(4100.0, 5000.0), q_families=("binomial3",), delay_steps_range=(2, 3),
-                        max_notches=2, centre_range=0.05, zeta_max=0.1)
-    grid = design_grid([plant.discrete], plant.nominal_gain, TS, 100.0, 300, 15)
-    pr = StructureProblem(grid, candidate_modes(plant, spec), spec, True, True, 40, None, "small", 1,
-                          s_dob_max_db=S_DB)
+    pr = small_structure_problem()
     return pr, BoxRefuter(pr.bounds, S_DB)
 
 

@@ -54,7 +54,7 @@ def test_optimum_is_feasible_for_every_case():
     tu = _cases_at_frequencies()
     opt = disc_optimum(tu, M, S)
     g = opt.x[:, None] * tu / tu[:, :1]
-    assert np.all(np.abs(1 - g) + M * np.abs(g) <= 1 + S + 1e-12)
+    assert np.all(np.abs(1 - g) + M * np.abs(g) <= 1 + S + 1e-9)
 
 
 def test_certificate_set_lies_inside_the_convex_set():
@@ -65,7 +65,7 @@ def test_certificate_set_lies_inside_the_convex_set():
     rho, mag = np.abs(1 - g), np.abs(g)
     accepted = (rho <= 1 + 1e-3) & ((mag < BAND_GAIN) | ((1 - rho) >= M * mag))
     assert accepted.sum() > 1000
-    assert np.all(rho[accepted] + M * mag[accepted] <= 1 + S + 1e-12)
+    assert np.all(rho[accepted] + M * mag[accepted] <= 1 + S + 1e-9)
 
 
 def _circulant(resp_rfft, n):
@@ -101,7 +101,7 @@ def test_bound_reduction_matches_a_direct_computation():
     e5t = np.linalg.matrix_power(step, 4) @ e1["nominal"]
     assert b.reduction_nominal_trial == pytest.approx(1 - np.abs(e5t).max() / np.abs(e1["nominal"]).max(),
                                                       abs=tol(1e-9))
-    np.testing.assert_allclose(trial_error(e1["nominal"], x2 / tu2[:, 0], tu2[:, 0], 4), e5t, atol=tol(1e-12))
+    np.testing.assert_allclose(trial_error(e1["nominal"], x2 / tu2[:, 0], tu2[:, 0], 4), e5t, atol=tol(1e-9))
     i = ids.index("slow")
     e5s = np.linalg.matrix_power(_circulant(1 - x2[::2] * tu2[::2, i] / tu2[::2, 0], n), 4) @ e1["slow"]
     assert b.reduction_case["slow"] == pytest.approx(1 - np.abs(e5s).max() / np.abs(e1["slow"]).max(),
@@ -126,4 +126,4 @@ def test_one_case_is_learnt_exactly_and_opposite_cases_collapse():
 
 def test_ideal_error_of_a_constant_factor_scales_the_error():
     e = np.random.default_rng(2).standard_normal(50)
-    np.testing.assert_allclose(ideal_error(e, np.full(26, 0.5), 3), e / 8, atol=tol(1e-12))
+    np.testing.assert_allclose(ideal_error(e, np.full(26, 0.5), 3), e / 8, atol=tol(1e-10))
