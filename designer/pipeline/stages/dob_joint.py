@@ -27,21 +27,22 @@ import numpy as np
 
 from designer.errors import InfeasibleDesignError
 from designer.export.coefficients import filter_record
-from designer.lti.convert import to_sos
 from designer.pipeline.context import RunContext
 from designer.pipeline.outputs import StageOutput
 from designer.plants.spec import PlantModel
 from designer.report.sections import dob_joint as report
 from designer.simulation.engine import LoopSimulator
-from designer.synthesis.dob.controller import DobController, nominal_double_integrator
-from designer.synthesis.dob.deployed import sdob_peaks_db
-from designer.synthesis.dob.design import design_loop_pd
+from designer.synthesis.dob.deployed import joint_loop, sdob_peaks_db
 from designer.synthesis.dob.joint.deploy import DeployedDesign, study_designs
-from designer.synthesis.dob.joint.global_study import GlobalStudy, design_params, global_study
+from designer.synthesis.dob.joint.global_study import (
+    GlobalStudy,
+    design_params,
+    global_study,
+)
 from designer.synthesis.dob.joint.robust import joint_problem
-from designer.synthesis.dob.joint.study import JointStudy, StudyRow, search_jointly
 from designer.synthesis.dob.joint.spec import DobJointSpec
-from designer.synthesis.dob.pd import LoopSpec, check_loop
+from designer.synthesis.dob.joint.study import JointStudy, StudyRow, search_jointly
+from designer.synthesis.dob.pd import LoopSpec
 from designer.synthesis.dob.q_cutoff import DobSpec
 from designer.synthesis.zpet import zpet_for_loop
 
@@ -132,20 +133,12 @@ def _loop_check(g: GlobalStudy, plant: PlantModel, cases: list, spec: DobJointSp
     Its PD is designed under ``[loop]`` on every case and the closed-loop poles of every case are checked,
     as for the deployed DOB.
     """
-    ts, k0 = plant.ts_s, plant.nominal_gain
     d = g.best
-    s_db = max(sdob_peaks_db(d, cases, k0, ts, spec))
-    gsd = d.shaping(ts)[1]
-    gs_sos = to_sos(gsd) if gsd is not None else None
-    q, nominal = d.q(ts), nominal_double_integrator(k0, ts, d.delay_steps)
-    ls = replace(loop_spec, margins_over="all_cases")
+    s_db = max(sdob_peaks_db(d, cases, plant.nominal_gain, plant.ts_s, spec))
     try:
-        pd = design_loop_pd(plant, cases, q, nominal, shaping=gs_sos, notch=None, loop_spec=ls, dob_spec=dob_spec,
-                            label="global search")
+        pd, _, loop = joint_loop(d, plant, cases, loop_spec, dob_spec, "global search")
     except InfeasibleDesignError as exc:
         return replace(g, s_dob_peak_db=s_db, loop_note=f"no PD meets [loop]: {exc}")
-    loop = check_loop(DobController(pd.pd, q, nominal, shaping=gs_sos, label="shaped"), cases, "global search", ls,
-                      dob_spec)
     return replace(g, s_dob_peak_db=s_db, loop_stable=loop.n_stable, loop_total=loop.n_total,
                    loop_note=f"PD crossover {pd.crossover_hz:.0f} Hz")
 

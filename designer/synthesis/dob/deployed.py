@@ -29,23 +29,25 @@ cannot meet ``[loop]`` gets the smallest relaxation of each limit by bisection.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
 
 from designer.errors import InfeasibleDesignError, SpecError
 from designer.lti.convert import to_sos
+from designer.plants.modal import DiscretePlant
 from designer.plants.spec import PlantModel
 from designer.synthesis.dob.controller import DobController, nominal_double_integrator
 from designer.synthesis.dob.design import design_loop_pd
 from designer.synthesis.dob.joint.certify import certificate_grid, certify_design
 from designer.synthesis.dob.joint.qfamily import q_family, warped_rad_s
-from designer.synthesis.dob.joint.sensitivity import SdobLimit
 from designer.synthesis.dob.joint.reach import cutoff_reachable
 from designer.synthesis.dob.joint.robust import joint_problem, robust_optimum
+from designer.synthesis.dob.joint.sensitivity import SdobLimit
 from designer.synthesis.dob.joint.spec import DobJointSpec, JointDesign
 from designer.synthesis.dob.margins import dob_sensitivity
-from designer.synthesis.dob.pd import LoopSpec, check_loop
+from designer.synthesis.dob.pd import LoopCheck, LoopSpec, PdDesign, check_loop
 from designer.synthesis.dob.q_cutoff import DobSpec
 from designer.synthesis.dob.relax import (
     best_found,
@@ -58,7 +60,7 @@ from designer.synthesis.dob.result import DobDesign, JointDeployment
 from designer.synthesis.dob.roles import dob_constraint_roles, loop_constraint_roles
 from designer.synthesis.dob.shaping import ShapingSpec
 
-__all__ = ["deploy_dob", "sdob_peaks_db"]
+__all__ = ["deploy_dob", "joint_loop", "sdob_peaks_db"]
 
 
 def sdob_peaks_db(design: JointDesign, cases, k0: float, ts_s: float, spec: DobJointSpec) -> tuple[float, ...]:
@@ -131,6 +133,41 @@ def _all_cases(loop_spec: LoopSpec) -> LoopSpec:
     return replace(loop_spec, margins_over="all_cases")
 
 
+def joint_loop(design: JointDesign, plant: PlantModel, cases: Sequence[tuple[str, DiscretePlant]],
+               loop_spec: LoopSpec, dob_spec: DobSpec, label: str) -> tuple[PdDesign, DobController, LoopCheck]:
+    """The PD of a joint design under ``[loop]`` on every case, its controller and the loop check of every case.
+
+    Parameters
+    ----------
+    design : JointDesign
+        Structure, notches, delay, Q family and cutoff.
+    plant : PlantModel
+        Nominal plant and cases.
+    cases : sequence of (case_id, DiscretePlant)
+        The plant cases.
+    loop_spec : LoopSpec
+        The ``[loop]`` limits (imposed on every case).
+    dob_spec : DobSpec
+        The ``[dob]`` table.
+    label : str
+        Name of the design in messages.
+
+    Raises
+    ------
+    InfeasibleDesignError
+        If no PD meets the limits.
+    """
+    ts, k0 = plant.ts_s, plant.nominal_gain
+    gsd = design.shaping(ts)[1]
+    gs_sos = to_sos(gsd) if gsd is not None else None
+    q, nominal = design.q(ts), nominal_double_integrator(k0, ts, design.delay_steps)
+    ls = _all_cases(loop_spec)
+    pd = design_loop_pd(plant, cases, q, nominal, shaping=gs_sos, notch=None, loop_spec=ls, dob_spec=dob_spec,
+                        label=label)
+    ctrl = DobController(pd.pd, q, nominal, shaping=gs_sos, label="shaped")
+    return pd, ctrl, check_loop(ctrl, cases, label, ls, dob_spec)
+
+
 def deploy_dob(plant: PlantModel, replica: DobDesign, joint_spec: DobJointSpec, shaping_spec: ShapingSpec,
                dob_spec: DobSpec, loop_spec: LoopSpec) -> DobDesign:
     """The design record with its deployed controller chosen by ``dob_spec.deploy`` (module doc).
@@ -178,18 +215,15 @@ def deploy_dob(plant: PlantModel, replica: DobDesign, joint_spec: DobJointSpec, 
     if d is None or d.q_cutoff_hz < dob_spec.cutoff_min_hz:
         raise InfeasibleDesignError(_no_design(plant, problem, opt, d, certified, spec, shaping_spec, dob_spec))
     t1 = time.perf_counter()
-    gsd = d.shaping(ts)[1]
-    gs_sos = to_sos(gsd) if gsd is not None else None
-    q, nominal = d.q(ts), nominal_double_integrator(k0, ts, d.delay_steps)
     ls = _all_cases(loop_spec)
     try:
-        pd = design_loop_pd(plant, cases, q, nominal, shaping=gs_sos, notch=None, loop_spec=ls, dob_spec=dob_spec,
-                            label="deployed")
+        pd, ctrl, loop = joint_loop(d, plant, cases, loop_spec, dob_spec, "deployed")
     except InfeasibleDesignError as exc:
+        gsd = d.shaping(ts)[1]
+        gs_sos = to_sos(gsd) if gsd is not None else None
+        q, nominal = d.q(ts), nominal_double_integrator(k0, ts, d.delay_steps)
         raise InfeasibleDesignError(f"{exc}. {pd_relaxation(plant, cases, q, nominal, gs_sos, ls, dob_spec)}"
                                     ) from exc
-    ctrl = DobController(pd.pd, q, nominal, shaping=gs_sos, label="shaped")
-    loop = check_loop(ctrl, cases, "deployed", ls, dob_spec)
     times["pd_s"] = time.perf_counter() - t1
     t2 = time.perf_counter()
     cert = certify_design(d, cases, k0, ts, dense)
