@@ -9,13 +9,16 @@ report section :mod:`designer.report.sections.ilc`.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from designer.export.coefficients import filter_record
-from designer.lti.loop import passthrough_controller
+from designer.lti.loop import closed_loop, passthrough_controller
 from designer.lti.noncausal import Noncausal
+from designer.lti.statespace import StateSpace
 from designer.pipeline.context import RunContext
 from designer.pipeline.outputs import StageOutput
 from designer.report.blocks import ReportSection
@@ -24,7 +27,7 @@ from designer.simulation.engine import LoopSimulator
 from designer.simulation.ilc_study import IlcStudy, ilc_study, study_trials
 from designer.simulation.trials import TrialSetup
 from designer.synthesis.ilc.bound import LearningBound, learning_bound
-from designer.synthesis.ilc.certificate import CaseResponses, ConvergenceCertificate
+from designer.synthesis.ilc.certificate import CaseResponses, ConvergenceCertificate, dense_responses
 from designer.synthesis.ilc.design import IlcDesign, IlcFilters, design_ilc
 from designer.synthesis.ilc.loops import IlcLoops, ilc_loops
 from designer.synthesis.ilc.q_design import QDesign
@@ -120,6 +123,13 @@ def _bound(spec: IlcSpec, loops: IlcLoops, design: IlcDesign, study: IlcStudy) -
                           deployed_fn=deployed_fn)
 
 
+def _dense_cases(loops: IlcLoops, case_models: Sequence[tuple[str, Any]], controller: StateSpace) -> CaseResponses:
+    """Every stable case's ``T_u`` on its grid ten times denser (the deployed design's certificate)."""
+    tu = {cid: closed_loop(d.ss, controller).select(inputs="r", outputs="y") for cid, d in case_models
+          if loops.cases.get(cid) is not None}
+    return dense_responses(loops.cases, tu)
+
+
 def run(ctx: RunContext) -> StageOutput:
     """Design, certificate, Theorem 4.1 check and the chapter-4 studies."""
     prob = ctx.problem
@@ -135,7 +145,8 @@ def run(ctx: RunContext) -> StageOutput:
     ctx.progress.step(f"ILC design ({spec.learning_model} learning model, Q_ILC, convergence certificate)")
     alternatives = ALTERNATIVE_MODELS + (("robust_fir",) if spec.learning_model == "robust_fit" else ())
     design = design_ilc(spec, loops, zpet_spec=prob.section("zpet"), alternatives=alternatives,
-                        nominal_study=spec.deterministic_design == "nominal")
+                        nominal_study=spec.deterministic_design == "nominal",
+                        dense_cases=_dense_cases(loops, case_models, ctrl.ss()))
     setup = TrialSetup(sim=sp.sim_shaped, y_d_track=tr.pos_track, u1_track=sp.u1_shaped,
                        disturbances=ctx.data("disturbances"), learning=design.learning, q=design.q,
                        model_sim=LoopSimulator(pss, ctrl.ss()),

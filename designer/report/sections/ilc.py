@@ -7,28 +7,23 @@ Reads a :class:`~designer.synthesis.ilc.design.IlcDesign`, its
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import scipy.signal as sig
 
-from designer.report.blocks import Certificate, Table, Text
+from designer.report.blocks import Table, Text
 from designer.report.figures import figure, to_block
-from designer.report.sections.ilc_bound import (bound_figure, bound_note, bound_summary, bound_table, bound_text,
+from designer.report.sections.ilc_bound import (bound_figure, bound_summary, bound_table, bound_text,
                                                  fit_summary, fit_text, tradeoff_table)
+from designer.report.sections.ilc_certificates import certificates
 from designer.report.sections.ilc_figures import q_figure
-from designer.simulation.ilc_study import IlcStudy
+from designer.report.sections.ilc_report import IlcReport, max_error_note, monotone_run, residual, stable_cases_passed
 from designer.simulation.trial_run import TrialRun
-from designer.synthesis.ilc.bound import LearningBound
 from designer.synthesis.ilc.certificate import ConvergenceCertificate, phase_reversal
-from designer.synthesis.ilc.design import IlcDesign, IlcFilters
+from designer.synthesis.ilc.design import IlcFilters
 from designer.synthesis.ilc.filters import REPORT_Q_BETAS
-from designer.synthesis.ilc.loops import IlcLoops
-from designer.synthesis.ilc.residual import ResidualBand, residual_bands
-from designer.synthesis.ilc.spec import IlcSpec
-from designer.trajectory.spiral import Trajectory
 
-__all__ = ["IlcReport", "blocks", "certificates", "summary", "published", "headline", "LEARNING_LABEL"]
+__all__ = ["IlcReport", "blocks", "certificates", "summary", "published", "headline", "LEARNING_LABEL",
+           "max_error_note"]
 
 #: Short names of the learning filters (table rows).
 LEARNING_LABEL = {"full": "ZPET of the full loop", "nominal": "ZPET of eq. 3.28",
@@ -39,77 +34,6 @@ _ALTERNATIVE_LABEL = {"full": "ZPET of the full loop", "nominal": "ZPET of eq. 3
                       "robust_fir": "robust FIR with Q_ILC (cone program)"}
 #: The share of frequencies with ``Re(L T_u) < 0`` is counted above this [Hz].
 _REVERSAL_ABOVE_HZ = 6000.0
-
-
-@dataclass(frozen=True, kw_only=True)
-class IlcReport:
-    """What the section reads.
-
-    Parameters
-    ----------
-    spec : IlcSpec
-        The ``[ilc]`` table.
-    loops : IlcLoops
-        Nominal loop and plant cases.
-    design : IlcDesign
-        Deployed, nominal-plant and alternative designs.
-    study : IlcStudy
-        The trials.
-    trajectory : Trajectory
-        The reference (phases, writing region).
-    bound : LearningBound or None
-        What any certified LTI learning can reach (:mod:`designer.synthesis.ilc.bound`).
-    """
-
-    spec: IlcSpec
-    loops: IlcLoops
-    design: IlcDesign
-    study: IlcStudy
-    trajectory: Trajectory
-    bound: LearningBound | None = None
-
-    @property
-    def k4(self) -> int:
-        """Trial index of "after 4 trials" (0-based)."""
-        return min(4, self.spec.trials - 1)
-
-    def reduction(self, run: TrialRun) -> float:
-        """Max-error reduction of deterministic trials ``run`` after 4 trials (fewer if it ran fewer)."""
-        k = min(self.k4, run.linf_tp.size - 1)
-        return 1 - run.linf_tp[k] / run.linf_tp[0]
-
-    @property
-    def case_reductions(self) -> dict[str, float]:
-        """``{case_id: max-error reduction after 4 trials}`` of the deployed design, nominal plant first."""
-        out = {self.loops.nominal_id: self.reduction(self.study.deterministic_deployed)}
-        out.update({cid: self.reduction(run) for cid, run in self.study.cases.items()})
-        return out
-
-    @property
-    def case_monotone(self) -> dict[str, bool]:
-        """``{case_id: l2 non-increasing}`` of the deployed design's deterministic trials."""
-        out = {self.loops.nominal_id: _monotone(self.study.deterministic_deployed)}
-        out.update({cid: _monotone(run) for cid, run in self.study.cases.items()})
-        return out
-
-    @property
-    def deterministic_label(self) -> str:
-        """What the deterministic study ran."""
-        nom = self.design.nominal
-        if nom is not None:
-            return (f"L = two-sided stable inverse of the full nominal-plant loop, Q_ILC certified on the nominal "
-                    f"plant ({nom.q_design.bandwidth_hz:.0f} Hz)")
-        note = self.design.nominal_note
-        return "the deployed L and Q_ILC" + (f" ({note})" if note else "")
-
-    @property
-    def monotone(self) -> bool:
-        """The deterministic study's l2 norm is non-increasing (to rounding)."""
-        return _monotone(self.study.deterministic)
-
-
-def _monotone(run: TrialRun) -> bool:
-    return bool(np.all(np.diff(run.l2_tp) <= 1e-9 * run.l2_tp[0]))
 
 
 def _bandwidth_hz(f: IlcFilters) -> float | None:
@@ -205,36 +129,6 @@ def _deterministic_text(r: IlcReport) -> str:
             f"{r.reduction(dep):.1%} after {k4} trials (linf {dep.linf_tp[0]:.4g} -> {dep.linf_tp[k4]:.4g} TP): "
             f"its Q_ILC must stay below those modes, and the first trial's error after the acceleration steps "
             f"rings them.")
-
-
-def max_error_note(run: TrialRun, tr: Trajectory, k: int) -> str:
-    """Where the largest deterministic error sits in trial ``k + 1`` (the phase of the trajectory).
-
-    Parameters
-    ----------
-    run : TrialRun
-        Deterministic trials with stacked errors.
-    tr : Trajectory
-        The reference.
-    k : int
-        Trial (0-based).
-    """
-    n = tr.n_samples
-    if run.stacked_error_tp is None or run.stacked_error_tp.size < (k + 1) * n:
-        return ""
-    e = run.stacked_error_tp[k * n:(k + 1) * n]  # the trials are stacked end to end (Fig. 4.9)
-    i = int(np.argmax(np.abs(e)))
-    t = i * tr.ts_s
-    phase = next((name for name, (t0, t1) in tr.phases.items() if t0 - 1e-12 <= t < t1 - 1e-12), "?")
-    w = float(np.abs(e[tr.writing_mask]).max())
-    note = (f"trial {k + 1}: max |e| {abs(e[i]):.3g} TP at t = {t:.4f} s ({phase}); in the writing region "
-            f"{w:.3g} TP")
-    names = list(tr.phases)
-    after_writing = "writing" in names and phase in names and names.index(phase) > names.index("writing")
-    if after_writing and tr.spec.ramp_s == 0.0:
-        note += ("; the acceleration steps after the writing region ring modes beyond Q_ILC's bandwidth "
-                 "(trajectory.ramp_s makes them jerk limited)")
-    return note
 
 
 def _deterministic_figure(r: IlcReport):
@@ -340,144 +234,6 @@ def blocks(r: IlcReport) -> tuple:
             _deterministic_figure(r), _noisy_figure(r), _alternatives_table(r), *fir, *bound, _case_table(r))
 
 
-def _stable_cases_passed(r: IlcReport) -> tuple[int, int]:
-    """``(cases passing eq. 4.9, cases with a stable closed loop)``."""
-    cert, unstable = r.design.certificate, r.loops.unstable_cases
-    stable = [c for c in cert.case_margin if c not in unstable]
-    return sum(1 for c in stable if cert.case_passed(c)), len(stable)
-
-
-def _convergence_every_case(r: IlcReport) -> Certificate:
-    """Eq. 4.9 for the deployed L and Q_ILC on every stable case (an unstable loop is the stability certificate's)."""
-    unstable = r.loops.unstable_cases
-    n_ok, n_stable = _stable_cases_passed(r)
-    return Certificate("ILC convergence (eq. 4.9), every stable plant case", n_stable > 0 and n_ok == n_stable,
-                       f"{n_ok}/{n_stable} stable cases", "all",
-                       (f"unstable loops (judged by the closed-loop stability certificate): {', '.join(unstable)}. "
-                        if unstable else "") + r.design.deployed.robust_note[:160], role="deployed")
-
-
-def certificates(r: IlcReport) -> list[Certificate]:
-    """Convergence of the deployed design, Theorem 4.1 and the deterministic study's checks.
-
-    The deterministic study's targets (the report's published numbers) are
-    the replica's when it runs the nominal-plant design, a study's otherwise.
-
-    Parameters
-    ----------
-    r : IlcReport
-        Design and study.
-    """
-    cert, spec, nid, th = r.design.certificate, r.spec, r.loops.nominal_id, r.study.theorem41
-    det, label = r.study.deterministic, r.deterministic_label
-    red4, note = r.reduction(det), max_error_note(det, r.trajectory, r.k4)
-    role = "replica" if r.study.nominal_design_run else "study"
-    return [
-        Certificate("ILC convergence (eq. 4.9), simulated nominal plant", cert.case_passed(nid),
-                    f"max rho {cert.rho_max[nid]:.6f}, margin {cert.case_margin[nid]:.3f}",
-                    f"rho <= {1 + spec.growth_tolerance:g}, margin >= {spec.convergence_margin}", role="deployed"),
-        _convergence_every_case(r),
-        Certificate("Theorem 4.1 identity (eq. 4.6) on simulated trials", th.residual_vs_reference < 1e-12,
-                    f"{th.residual_vs_reference:.1e} of |y_d|", "< 1e-12", role="study"),
-        Certificate("deterministic ILC: l2 norm decreases monotonically", r.monotone,
-                    " ".join(f"{x:.3g}" for x in det.l2_tp[:6]) + " ...", "non-increasing", label, role=role),
-        Certificate("deterministic ILC: max-error reduction after 4 trials", red4 >= 0.8, f"{red4:.1%}", ">= 80 %",
-                    (f"{label}; {note}; deployed design {r.reduction(r.study.deterministic_deployed):.1%}"
-                     if r.study.nominal_design_run else note), role=role),
-        *_replica_certificates(r), *_deployed_study_certificates(r),
-    ]
-
-
-#: The report's speed of learning on the nominal plant, and the floor asked of every perturbed case.
-_TARGET_NOMINAL, _TARGET_PERTURBED = 0.8, 0.7
-
-
-def _replica_certificates(r: IlcReport) -> list[Certificate]:
-    """The report's learning filter (ZPET of eq. 3.28) with the widest Q_ILC certifying the nominal plant."""
-    if "nominal" not in r.design.alternatives:
-        return []
-    d = r.design.alternatives["nominal"]
-    return [Certificate("replica ZPET-ILC (L = ZPET of eq. 3.28): eq. 4.9 on the nominal plant", d is not None,
-                        "certified" if d is not None else "no Q_ILC certifies", "certified",
-                        "" if d is None else f"Q_ILC bandwidth {d.q_design.bandwidth_hz:.0f} Hz", role="replica")]
-
-
-def _deployed_study_certificates(r: IlcReport) -> list[Certificate]:
-    """The deployed design's simulated speed of learning on every stable case, and its optimality."""
-    red, mono, nid = r.case_reductions, r.case_monotone, r.loops.nominal_id
-    out = []
-    fir = r.design.deployed.fir
-    if fir is not None:
-        sol = fir.chosen.solution
-        out.append(Certificate("robust FIR learning filter: cone program solved (Clarabel)",
-                               sol.status in ("Solved", "AlmostSolved") and sol.duality_gap <= 1e-6
-                               and sol.max_violation <= 1e-6,
-                               f"{sol.status}, duality gap {sol.duality_gap:.1e}, constraint violation on the grid "
-                               f"{sol.max_violation:.1e}", "Solved or AlmostSolved, gap and violation <= 1e-6",
-                               fir.note, role="deployed"))
-        out.append(_lifted_certificate(r))
-    if not r.study.cases:
-        return out
-    others = {c: v for c, v in red.items() if c != nid}
-    worst = min(others, key=others.get)
-    out += [
-        Certificate("deployed ILC: max-error reduction after 4 trials, nominal plant (simulated)",
-                    red[nid] >= _TARGET_NOMINAL, f"{red[nid]:.1%}", f">= {_TARGET_NOMINAL:.0%}",
-                    "; ".join(x for x in (bound_note(r.bound, _TARGET_NOMINAL), _residual_note(_residual(r))) if x),
-                    role="study"),
-        Certificate("deployed ILC: max-error reduction after 4 trials, every stable perturbed case (simulated)",
-                    others[worst] >= _TARGET_PERTURBED, f"min {others[worst]:.1%} ({worst})",
-                    f">= {_TARGET_PERTURBED:.0%}", bound_note(r.bound, _TARGET_PERTURBED, case=True), role="study"),
-        Certificate("deployed ILC: l2 norm non-increasing on every stable case (simulated)", all(mono.values()),
-                    f"{sum(mono.values())}/{len(mono)} cases", "all",
-                    ", ".join(c for c, ok in mono.items() if not ok), role="study"),
-    ]
-    return out
-
-
-#: Band edges of the residual-error split [Hz] (Nyquist closes the last band).
-_BAND_EDGES_HZ = (0.0, 200.0, 1000.0, 2000.0, 5000.0)
-
-
-def _residual(r: IlcReport) -> tuple[ResidualBand, ...]:
-    """The nominal plant's error of trial 1 and after 4 trials per band, with ``max |1 - Q L T_u|`` there."""
-    run, dep = r.study.deterministic_deployed, r.design.deployed
-    if run.stacked_error_tp is None or r.loops.cases.get(r.loops.nominal_id) is None:
-        return ()
-    n = run.first_error_tp.size
-    k = min(r.k4, run.stacked_error_tp.size // n - 1)
-    f, tu = r.loops.cases[r.loops.nominal_id]
-    rho = np.abs(1 - dep.q_response(f) * dep.learning.freqresp(f) * tu)
-    return residual_bands(run.stacked_error_tp[:n], run.stacked_error_tp[k * n:(k + 1) * n], dep.ts_s,
-                          (*_BAND_EDGES_HZ, 0.5 / dep.ts_s), f, rho)
-
-
-def _residual_note(bands: tuple[ResidualBand, ...]) -> str:
-    if not bands:
-        return ""
-    b = max(bands, key=lambda x: x.last_rms_tp)
-    return (f"the error left after 4 trials is largest in {b.f_lo_hz:.0f}-{b.f_hi_hz:.0f} Hz (RMS "
-            f"{b.first_rms_tp:.3g} -> {b.last_rms_tp:.3g} TP; max |1 - Q L T_u| there {b.rho_max:.3f}); per band: "
-            + ", ".join(f"{x.f_lo_hz:.0f}-{x.f_hi_hz:.0f} Hz {x.first_rms_tp:.3g} -> {x.last_rms_tp:.3g}"
-                        for x in bands))
-
-
-def _lifted_certificate(r: IlcReport) -> Certificate:
-    """The lifted map of the finite trial: its interior block against eq. 4.9, the end block explained."""
-    dep, n = r.design.deployed, r.loops.lifted_samples
-    full, inner, k = dep.case_lifted_norm, dep.case_lifted_interior_norm, dep.lifted_trim_samples
-    worst, w_in = max(full, key=full.get), max(inner, key=inner.get)
-    return Certificate(
-        f"deployed ILC: lifted ||I - Q L T_u|| of a {n}-sample trial without its first and last {k} samples "
-        "(interior block), every stable case", inner[w_in] <= 1 + r.spec.growth_tolerance,
-        f"max {inner[w_in]:.4f} ({w_in})", f"<= {1 + r.spec.growth_tolerance:g}",
-        f"the full trial's map has norm up to {full[worst]:.3f} ({worst}); {dep.lifted_end_share:.1%} of its "
-        f"largest singular vector lies in the last {k} samples, where L's preview reads past the recorded error "
-        "(zero padding) and the input learnt acts after the trial: an end effect that does not shrink as the "
-        "trial grows, while the interior block's norm tends to the frequency-domain bound of eq. 4.9",
-        role="study")
-
-
 def summary(r: IlcReport) -> dict:
     """The ``ilc.*`` summary keys (JSON-safe).
 
@@ -497,7 +253,7 @@ def summary(r: IlcReport) -> dict:
                               "cases_passed": nom.certificate.cases_passed,
                               "cases_total": nom.certificate.cases_total} if nominal else {})},
         "deterministic_deployed": {"l2_tp": ddep.l2_tp.tolist(), "linf_tp": ddep.linf_tp.tolist(),
-                                   "max_error_reduction_4_trials": r.reduction(ddep), "monotone_l2": _monotone(ddep)},
+                                   "max_error_reduction_4_trials": r.reduction(ddep), "monotone_l2": monotone_run(ddep)},
         "noisy": {"l2_tp": st.noisy.l2_tp.tolist(), "linf_tp": st.noisy.linf_tp.tolist()},
         "noisy_rro_boost": {"rro_scale": spec.rro_boost, "l2_tp": st.boost.l2_tp.tolist(),
                             "linf_tp": st.boost.linf_tp.tolist(),
@@ -523,11 +279,11 @@ def summary(r: IlcReport) -> dict:
 def _deployed_summary(r: IlcReport) -> dict:
     """``ilc.deployed.*``: the deployed design's simulated learning on every stable case and its optimality."""
     red, nid = r.case_reductions, r.loops.nominal_id
-    n_ok, n_stable = _stable_cases_passed(r)
+    n_ok, n_stable = stable_cases_passed(r)
     out = {"learning_model": r.spec.learning_model, "cases_certified": n_ok, "cases_stable": n_stable,
            "reduction_after_4_nominal": red[nid], "reduction_after_4_min_stable": min(red.values()),
            "reduction_after_4": dict(red), "monotone_l2": r.case_monotone,
-           "residual_bands": [b.to_dict() for b in _residual(r)]}
+           "residual_bands": [b.to_dict() for b in residual(r)]}
     if r.bound is not None:
         out["bound"] = bound_summary(r.bound)
     fir = r.design.deployed.fir
@@ -586,7 +342,7 @@ def headline(r: IlcReport) -> list[str]:
         Design and study.
     """
     cert, det, unstable = r.design.certificate, r.study.deterministic, r.loops.unstable_cases
-    n_ok, n_stable = _stable_cases_passed(r)
+    n_ok, n_stable = stable_cases_passed(r)
     return [f"ILC: convergence {n_ok}/{n_stable} stable cases"
             + (f" ({len(unstable)} unstable loop(s))" if unstable else "") + " (nominal margin "
             f"{cert.case_margin[r.loops.nominal_id]:.3f}); deterministic linf "

@@ -19,6 +19,14 @@ away from the notches, ``Re(L T_u) < 0`` on whole bands, which no FIR
 ``Q`` (finitely many zeros) can null: there a strict ``rho <= 1`` is impossible,
 and the certificate is stated with a growth tolerance ``eps`` per trial
 (``(1 + eps)^J`` bounds the growth of any component over ``J`` trials).
+
+The tolerance is for those perturbed cases. The nominal plant, which the
+learning filter is made for, is held to the strict eq. 4.9 by the deployed
+design's certificate (:func:`deployed_convergence_certificate`), up to a guard
+:data:`NOMINAL_GUARD` far below any growth tolerance, on a grid
+:data:`DENSE_FACTOR` times denser than the design grid (:func:`dense_responses`):
+a design may meet its conditions at the grid points it was made on and break
+them between.
 """
 
 from __future__ import annotations
@@ -28,18 +36,28 @@ from dataclasses import dataclass
 from types import MappingProxyType
 
 import numpy as np
-import scipy.linalg as sla
-import scipy.sparse.linalg as spla
 from numpy.typing import ArrayLike
 
-from designer.lti.noncausal import Noncausal
+from designer.errors import SpecError
+from designer.lti.frequency import SchurResponse
+from designer.lti.statespace import StateSpace
+from designer.synthesis.ilc.lifted import (LiftedNorms, lifted_convergence_norm, lifted_convergence_norms,
+                                           lifted_end_effect, lifted_norms)
 
-__all__ = ["BAND_GAIN", "CaseResponses", "ConvergenceCertificate", "rho_and_margin", "convergence_certificate",
+__all__ = ["BAND_GAIN", "NOMINAL_GUARD", "DENSE_FACTOR", "CaseResponses", "ConvergenceCertificate", "rho_and_margin",
+           "convergence_certificate", "refine_grid", "dense_responses", "deployed_convergence_certificate",
            "lifted_convergence_norm", "lifted_convergence_norms", "lifted_end_effect", "LiftedNorms", "lifted_norms",
            "phase_reversal"]
 
 #: The learning band: ``|Q L T_u| >= BAND_GAIN``.
 BAND_GAIN = 0.05
+
+#: The nominal plant's guard on the strict eq. 4.9, ``rho <= 1 + NOMINAL_GUARD``: the tolerance to which the
+#: robust FIR design holds the nominal plant's cones on its grid (``RobustFirSpec.violation_tol``), a thousandth
+#: of the default growth tolerance; over 100 trials it lets a component grow by at most 1e-4.
+NOMINAL_GUARD = 1e-6
+#: The deployed design's certificate grid has this many times the points of the design grid.
+DENSE_FACTOR = 10
 
 #: ``{case_id: (f_hz, T_u response)}``, ``None`` for an unstable closed loop.
 CaseResponses = Mapping[str, "tuple[np.ndarray, np.ndarray] | None"]
@@ -58,7 +76,7 @@ class ConvergenceCertificate:
     required_margin : float
         The margin asked for.
     growth_tolerance : float
-        ``eps``: ``rho <= 1 + eps`` is required everywhere.
+        ``eps``: ``rho <= 1 + eps`` is required everywhere (but for ``nominal_id`` with ``nominal_tolerance``).
     rho_max : Mapping
         ``{case_id: max_w rho(w)}`` (``inf`` for an unstable closed loop).
     case_margin : Mapping
@@ -71,6 +89,12 @@ class ConvergenceCertificate:
         Grid points checked over all cases.
     lifted_norm : float or None
         ``||I - Q L T_u||_2`` of the lifted matrices for a short trial (nominal).
+    nominal_id : str
+        The case held to ``nominal_tolerance`` instead of ``growth_tolerance`` (empty: none).
+    nominal_tolerance : float or None
+        ``rho <= 1 + nominal_tolerance`` for ``nominal_id`` (``None``: the growth tolerance).
+    grid_factor : int
+        Points of the grid checked over those of the design grid (1: the design grid).
     """
 
     passed: bool
@@ -83,10 +107,25 @@ class ConvergenceCertificate:
     worst_f_hz: float
     n_freq: int
     lifted_norm: float | None = None
+    nominal_id: str = ""
+    nominal_tolerance: float | None = None
+    grid_factor: int = 1
 
     def __post_init__(self):
         object.__setattr__(self, "rho_max", MappingProxyType(dict(self.rho_max)))
         object.__setattr__(self, "case_margin", MappingProxyType(dict(self.case_margin)))
+
+    def tolerance(self, case_id: str) -> float:
+        """``eps`` of one case: ``nominal_tolerance`` for the nominal plant if set, else the growth tolerance.
+
+        Parameters
+        ----------
+        case_id : str
+            A case of the certificate.
+        """
+        if case_id == self.nominal_id and self.nominal_tolerance is not None:
+            return self.nominal_tolerance
+        return self.growth_tolerance
 
     def case_passed(self, case_id: str) -> bool:
         """Whether one case meets both conditions.
@@ -97,7 +136,7 @@ class ConvergenceCertificate:
             A case of the certificate.
         """
         return (self.case_margin[case_id] >= self.required_margin
-                and self.rho_max[case_id] <= 1 + self.growth_tolerance + 1e-12)
+                and self.rho_max[case_id] <= 1 + self.tolerance(case_id) + 1e-12)
 
     @property
     def cases_passed(self) -> int:
@@ -130,7 +169,8 @@ def rho_and_margin(q: np.ndarray, lt: np.ndarray) -> tuple[float, float, int, in
 
 def convergence_certificate(q_fn: Callable[[np.ndarray], np.ndarray], l_fn: Callable[[np.ndarray], np.ndarray],
                             cases: CaseResponses, margin: float, growth_tolerance: float = 0.0,
-                            lifted_norm: float | None = None) -> ConvergenceCertificate:
+                            lifted_norm: float | None = None, *, nominal_id: str = "",
+                            nominal_tolerance: float | None = None, grid_factor: int = 1) -> ConvergenceCertificate:
     """Check ``rho <= 1 + eps`` everywhere and the margin in the learning band, case by case.
 
     Parameters
@@ -149,7 +189,15 @@ def convergence_certificate(q_fn: Callable[[np.ndarray], np.ndarray], l_fn: Call
         ``eps`` (0 for the strict eq. 4.9).
     lifted_norm : float, optional
         Lifted-matrix norm to record.
+    nominal_id : str
+        Case held to ``nominal_tolerance`` (empty: none).
+    nominal_tolerance : float, optional
+        ``eps`` of ``nominal_id`` (default: ``growth_tolerance``).
+    grid_factor : int
+        Density of ``cases``' grids over the design grid, recorded.
     """
+    tol = {cid: nominal_tolerance if cid == nominal_id and nominal_tolerance is not None else growth_tolerance
+           for cid in cases}
     rho_max, case_margin = {}, {}
     worst, worst_f, worst_score = "", 0.0, np.inf
     n_freq = 0
@@ -163,206 +211,106 @@ def convergence_certificate(q_fn: Callable[[np.ndarray], np.ndarray], l_fn: Call
         r, m, kr, km = rho_and_margin(np.real(q_fn(f)), l_fn(f) * tu)
         rho_max[cid], case_margin[cid] = r, m
         n_freq += int(np.size(f))
-        excess = 1 + growth_tolerance - r
+        excess = 1 + tol[cid] - r
         score, k = (excess, kr) if excess < m - margin else (m - margin, km)
         if score < worst_score:
             worst, worst_f, worst_score = cid, float(f[k]), score
-    passed = all(case_margin[c] >= margin and rho_max[c] <= 1 + growth_tolerance + 1e-12 for c in case_margin)
+    passed = all(case_margin[c] >= margin and rho_max[c] <= 1 + tol[c] + 1e-12 for c in case_margin)
     finite = [m for m in case_margin.values() if np.isfinite(m)]
     return ConvergenceCertificate(passed=bool(passed), margin=float(min(finite)) if finite else float("nan"),
                                   required_margin=margin, growth_tolerance=growth_tolerance, rho_max=rho_max,
                                   case_margin=case_margin, worst_case=worst, worst_f_hz=worst_f, n_freq=n_freq,
-                                  lifted_norm=lifted_norm)
+                                  lifted_norm=lifted_norm, nominal_id=nominal_id if nominal_tolerance is not None
+                                  else "", nominal_tolerance=nominal_tolerance, grid_factor=int(grid_factor))
 
 
-def lifted_convergence_norm(q: Noncausal, l: Noncausal, tu_impulse: ArrayLike, n: int) -> float:
-    """Spectral norm of ``I - Q L T_u`` for a trial of ``n`` samples (lifted matrices).
-
-    ``T_u`` is lower-triangular Toeplitz from its impulse response; ``Q`` and
-    ``L`` are applied column by column exactly as the update applies them to
-    a finite record (zero padding), so the matrix is the true finite-trial map.
+def refine_grid(f_hz: ArrayLike, factor: int) -> np.ndarray:
+    """The grid with every interval split into ``factor`` equal parts (it keeps every point of ``f_hz``).
 
     Parameters
     ----------
-    q, l : Noncausal
-        ``Q_ILC`` and the learning filter, applied as in the update.
-    tu_impulse : array_like
-        Impulse response of ``T_u``.
-    n : int
-        Trial length [samples].
+    f_hz : array_like
+        Increasing grid [Hz].
+    factor : int
+        Parts per interval (``factor`` times the points, less ``factor - 1``).
     """
-    h = np.asarray(tu_impulse, float)[:n]
-    t = sla.toeplitz(np.r_[h, np.zeros(max(0, n - h.size))][:n], np.zeros(n))
-    eye = np.eye(n)
-    ql = np.column_stack([q.apply(l.apply(eye[:, k], pad="zero"), pad="zero") for k in range(n)])
-    return float(np.linalg.norm(eye - ql @ t, 2))
+    f = np.asarray(f_hz, float)
+    if f.ndim != 1 or f.size < 2 or np.any(np.diff(f) <= 0) or int(factor) < 1:
+        raise SpecError("refine_grid needs an increasing grid of >= 2 points and factor >= 1")
+    t = np.arange(int(factor)) / int(factor)
+    return np.r_[(f[:-1, None] + np.diff(f)[:, None] * t[None, :]).ravel(), f[-1]]
 
 
-def lifted_convergence_norms(q: Noncausal, l: Noncausal, tu_impulses: Mapping[str, ArrayLike],
-                             n: int, trim: int = 0) -> dict[str, float]:
-    """:func:`lifted_convergence_norm` of every case, the lifted ``Q L`` built once.
+def dense_responses(cases: CaseResponses, loops: Mapping[str, StateSpace],
+                    factor: int = DENSE_FACTOR) -> dict[str, tuple[np.ndarray, np.ndarray] | None]:
+    """Every stable case's ``T_u`` on its design grid refined ``factor`` times (:func:`refine_grid`).
 
-    The largest singular value of ``I - Q L T_u`` is found by a Lanczos
-    iteration on matrix-vector products (``T_u x`` a truncated convolution),
-    from a fixed start vector, so the result is reproducible.
-
-    With ``trim > 0`` it is the norm of the interior block, rows and columns
-    ``trim .. n - trim - 1``. The full finite-trial map is not a section of
-    the Toeplitz operator of ``1 - Q L T_u``: at the trial's end the learning
-    filter's preview reads the error after the trial, which the update does
-    not have (zero padding), and the input learnt in the last samples acts on
-    the error after the trial. That end block has a norm of its own that does
-    not shrink as the trial grows (:func:`lifted_end_effect`); the interior
-    block is a section of the Toeplitz operator up to ``T_u``'s tail, and its
-    norm tends to the frequency-domain bound ``max |1 - Q L T_u|`` of eq. 4.9.
+    The responses are computed from the closed loops (complex Schur form,
+    :class:`~designer.lti.frequency.SchurResponse`), not interpolated: the new
+    points are where a design made on the design grid may break its conditions.
 
     Parameters
     ----------
-    q, l : Noncausal
-        ``Q_ILC`` and the learning filter, applied as in the update.
-    tu_impulses : Mapping
-        ``{case_id: impulse response of T_u}``.
-    n : int
-        Trial length [samples].
-    trim : int
-        Samples left out at each end (0: the full trial).
+    cases : Mapping
+        ``{case_id: (f_hz, T_u)}`` on the design grids (``None``: unstable, kept ``None``).
+    loops : Mapping
+        ``{case_id: SISO T_u: r -> y}`` of every stable case.
+    factor : int
+        Refinement of each design grid.
     """
-    ql = _lifted_ql(q, l, n)
     out = {}
-    for cid, imp in tu_impulses.items():
-        out[cid] = _interior_norm(ql, imp, n, trim) if trim > 0 else _top_singular(_lifted_operator(ql, imp, n, 0))[0]
+    for cid, pair in cases.items():
+        if pair is None:
+            out[cid] = None
+            continue
+        if cid not in loops:
+            raise SpecError(f"dense_responses: no closed loop of the stable case {cid!r}")
+        f = refine_grid(pair[0], factor)
+        out[cid] = (f, SchurResponse(loops[cid])(f))
     return out
 
 
-def _interior_norm(ql: np.ndarray, imp: ArrayLike, n: int, trim: int) -> float:
-    """Norm of the interior block of ``I - Q L T_u``, dense: its singular values cluster near 1, where a Lanczos
-    iteration converges slowly; the largest eigenvalue of the block's Gram matrix is one LAPACK call."""
-    h = np.r_[np.asarray(imp, float)[:n], np.zeros(max(0, n - np.size(imp)))]
-    sl = slice(trim, n - trim)
-    t_cols = sla.toeplitz(h, np.zeros(n))[:, sl]
-    block = -(ql[sl] @ t_cols)
-    block[np.diag_indices_from(block)] += 1.0
-    m = block.shape[0]
-    lam = sla.eigh(block.T @ block, eigvals_only=True, subset_by_index=[m - 1, m - 1])
-    return float(np.sqrt(max(lam[0], 0.0)))
+def deployed_convergence_certificate(q_fn: Callable[[np.ndarray], np.ndarray],
+                                     l_fn: Callable[[np.ndarray], np.ndarray], dense_cases: CaseResponses, *,
+                                     nominal_id: str, margin: float, growth_tolerance: float,
+                                     nominal_guard: float = NOMINAL_GUARD, grid_factor: int = DENSE_FACTOR,
+                                     lifted_norm: float | None = None) -> ConvergenceCertificate:
+    """Eq. 4.9 of a deployed ``Q_ILC`` and ``L`` on the dense grids, the nominal plant held strictly (module doc).
 
-
-def _top_singular(op: spla.LinearOperator) -> tuple[float, np.ndarray]:
-    """Largest singular value and its right singular vector: Lanczos from a fixed start vector (reproducible),
-    the dense SVD of the operator's matrix when Lanczos does not converge (nearly equal leading values)."""
-    m = op.shape[0]
-    try:
-        _, sv, vt = spla.svds(op, k=1, v0=np.ones(m) / np.sqrt(m), tol=1e-10, maxiter=300)
-        return float(sv[0]), vt[0]
-    except spla.ArpackNoConvergence:
-        _, sv, vt = np.linalg.svd(op @ np.eye(m))
-        return float(sv[0]), vt[0]
-
-
-def _lifted_ql(q: Noncausal, l: Noncausal, n: int) -> np.ndarray:
-    """The lifted ``Q L`` of an ``n``-sample trial, column by column as the update applies it (zero padding)."""
-    eye = np.eye(n)
-    return np.column_stack([q.apply(l.apply(eye[:, k], pad="zero"), pad="zero") for k in range(n)])
-
-
-def _lifted_operator(ql: np.ndarray, imp: ArrayLike, n: int, trim: int) -> spla.LinearOperator:
-    """``I - Q L T_u`` on rows and columns ``trim .. n - trim - 1`` as a linear operator."""
-    h = np.r_[np.asarray(imp, float)[:n], np.zeros(max(0, n - np.size(imp)))]
-    sl = slice(trim, n - trim)
-    m = n - 2 * trim
-
-    def mv(x):
-        full = np.zeros(n)
-        full[sl] = np.ravel(x)
-        return (full - ql @ np.convolve(h, full)[:n])[sl]
-
-    def rmv(y):
-        full = np.zeros(n)
-        full[sl] = np.ravel(y)
-        return (full - np.convolve(h[::-1], ql.T @ full)[n - 1:2 * n - 1])[sl]
-
-    return spla.LinearOperator((m, m), matvec=mv, rmatvec=rmv, dtype=float)
-
-
-def lifted_end_effect(q: Noncausal, l: Noncausal, tu_impulse: ArrayLike, n: int, end: int) -> float:
-    """Share of the top right singular vector of the lifted ``I - Q L T_u`` in the last ``end`` samples.
-
-    Near 1 when the full-trial norm is set by the trial's end (module doc of
-    :func:`lifted_convergence_norms`): the input components it amplifies sit
-    where the learning filter's preview runs past the recorded error.
+    The same conditions as :func:`convergence_certificate` (``rho`` everywhere, the normalised margin in the
+    learning band) on every case's grid :data:`DENSE_FACTOR` times denser than its design grid
+    (:func:`dense_responses`): the perturbed stable cases with ``rho <= 1 + growth_tolerance``, the nominal
+    plant with ``rho <= 1 + nominal_guard``. An unstable case fails (its loop is judged by the stability
+    certificate; the caller counts the stable cases). Whatever chose the filters (ZPET, robust FIR, fitted FIR).
 
     Parameters
     ----------
-    q, l : Noncausal
-        ``Q_ILC`` and the learning filter, applied as in the update.
-    tu_impulse : array_like
-        Impulse response of ``T_u``.
-    n : int
-        Trial length [samples].
-    end : int
-        Samples at the trial's end.
+    q_fn : callable
+        ``f_hz -> response`` of the ``Q_ILC`` applied (ones for ``Q = 1``).
+    l_fn : callable
+        ``f_hz -> response`` of the learning filter (preview included).
+    dense_cases : Mapping
+        ``{case_id: (f_hz, T_u)}`` on the dense grids (:func:`dense_responses`), ``None`` for an unstable loop.
+    nominal_id : str
+        The nominal plant's case.
+    margin : float
+        Required normalised margin in the learning band.
+    growth_tolerance : float
+        ``eps`` of the perturbed stable cases.
+    nominal_guard : float
+        ``eps`` of the nominal plant (:data:`NOMINAL_GUARD`; the growth tolerance if that is smaller).
+    grid_factor : int
+        Density of ``dense_cases``' grids over the design grid, recorded.
+    lifted_norm : float, optional
+        The nominal plant's lifted-matrix norm of the finite trial, recorded.
     """
-    _, v = _top_singular(_lifted_operator(_lifted_ql(q, l, n), tu_impulse, n, 0))
-    return _end_share(v, n, end)
-
-
-def _end_share(v: np.ndarray, n: int, end: int) -> float:
-    return float(np.sum(v[n - end:] ** 2) / np.sum(v ** 2))
-
-
-@dataclass(frozen=True, kw_only=True)
-class LiftedNorms:
-    """Lifted-matrix norms of ``I - Q L T_u`` of every case (:func:`lifted_norms`).
-
-    Parameters
-    ----------
-    full : Mapping
-        ``{case_id: norm of the full-trial map}``.
-    interior : Mapping
-        ``{case_id: norm of the interior block}`` (``trim_samples`` left out at each end).
-    trim_samples : int
-        Samples left out at each end for the interior block.
-    end_share : float or None
-        :func:`lifted_end_effect` of the case with the largest full norm over its last ``trim_samples``
-        samples (``None`` without cases).
-    """
-
-    full: Mapping[str, float]
-    interior: Mapping[str, float]
-    trim_samples: int
-    end_share: float | None = None
-
-    def __post_init__(self):
-        object.__setattr__(self, "full", MappingProxyType(dict(self.full)))
-        object.__setattr__(self, "interior", MappingProxyType(dict(self.interior)))
-
-
-def lifted_norms(q: Noncausal, l: Noncausal, tu_impulses: Mapping[str, ArrayLike], n: int,
-                 trim: int) -> LiftedNorms:
-    """:func:`lifted_convergence_norms` of the full trial and of the interior block, and the end share of the
-    worst case (:func:`lifted_end_effect`), the lifted ``Q L`` built once and each case's Lanczos run once (the
-    worst case's top singular vector gives its end share).
-
-    Parameters
-    ----------
-    q, l : Noncausal
-        ``Q_ILC`` and the learning filter, applied as in the update.
-    tu_impulses : Mapping
-        ``{case_id: impulse response of T_u}``.
-    n : int
-        Trial length [samples].
-    trim : int
-        Samples left out at each end of the interior block (0: the full trial), and the end whose share is
-        measured.
-    """
-    ql = _lifted_ql(q, l, n)
-    full, vectors = {}, {}
-    for cid, imp in tu_impulses.items():
-        full[cid], vectors[cid] = _top_singular(_lifted_operator(ql, imp, n, 0))
-    interior = {cid: _interior_norm(ql, imp, n, trim) if trim > 0 else full[cid] for cid, imp in tu_impulses.items()}
-    worst = max(full, key=full.get) if full else None
-    share = _end_share(vectors[worst], n, trim) if worst is not None else None
-    return LiftedNorms(full=full, interior=interior, trim_samples=trim, end_share=share)
+    if nominal_id not in dense_cases:
+        raise SpecError(f"deployed_convergence_certificate: the nominal case {nominal_id!r} is not among the cases")
+    if not 0 <= nominal_guard < np.inf:
+        raise SpecError(f"nominal_guard must be finite and >= 0, got {nominal_guard!r}")
+    return convergence_certificate(q_fn, l_fn, dense_cases, margin, growth_tolerance, lifted_norm,
+                                   nominal_id=nominal_id, nominal_tolerance=min(nominal_guard, growth_tolerance),
+                                   grid_factor=grid_factor)
 
 
 def phase_reversal(l_fn: Callable[[np.ndarray], np.ndarray], f_hz: ArrayLike, tu: ArrayLike,

@@ -35,8 +35,9 @@ from numpy.typing import ArrayLike
 from designer.errors import CertificateError, InfeasibleDesignError, SpecError
 from designer.lti.noncausal import Noncausal
 from designer.lti.zpk import Zpk
-from designer.synthesis.ilc.certificate import (ConvergenceCertificate, convergence_certificate,
-                                                lifted_convergence_norm, lifted_norms)
+from designer.synthesis.ilc.certificate import (CaseResponses, ConvergenceCertificate, convergence_certificate,
+                                                deployed_convergence_certificate, lifted_convergence_norm,
+                                                lifted_norms)
 from designer.synthesis.ilc.fir_design import RobustFirDesign, robust_fir_design
 from designer.synthesis.ilc.fit_design import FitDesign, robust_fit_design
 from designer.synthesis.ilc.filters import q_bandwidth_hz, q_ilc, q_ilc_response, unit_q
@@ -128,6 +129,10 @@ class IlcFilters:
     lifted_end_share : float or None
         Share of the top right singular vector of the full lifted map of the case with the largest full
         norm in the last ``lifted_trim_samples`` samples (near 1: that norm is the trial's end effect).
+    dense_certificate : ConvergenceCertificate or None
+        The deployed design's eq. 4.9 on every case's grid ten times denser than the design grid, the nominal
+        plant held strictly
+        (:func:`~designer.synthesis.ilc.certificate.deployed_convergence_certificate`; ``None``: not computed).
     """
 
     learning_model: str
@@ -147,6 +152,7 @@ class IlcFilters:
     case_lifted_interior_norm: Mapping[str, float] = field(default_factory=dict)
     lifted_trim_samples: int = 0
     lifted_end_share: float | None = None
+    dense_certificate: ConvergenceCertificate | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "case_lifted_norm", MappingProxyType(dict(self.case_lifted_norm)))
@@ -323,7 +329,8 @@ def nominal_plant_design(spec: IlcSpec, loops: IlcLoops, learning_model: str, *,
 
 
 def design_ilc(spec: IlcSpec, loops: IlcLoops, *, zpet_spec: ZpetSpec | None = None, certify: bool = True,
-               nominal_study: bool = False, alternatives: Sequence[str] = ()) -> IlcDesign:
+               nominal_study: bool = False, alternatives: Sequence[str] = (),
+               dense_cases: CaseResponses | None = None) -> IlcDesign:
     """The ZPET-ILC design of one loop (module doc).
 
     Parameters
@@ -344,6 +351,10 @@ def design_ilc(spec: IlcSpec, loops: IlcLoops, *, zpet_spec: ZpetSpec | None = N
     alternatives : sequence of str
         Learning models for which to design the nominal-plant design too (a robust model: its design over
         the plant cases, as if deployed).
+    dense_cases : Mapping, optional
+        ``{case_id: (f_hz, T_u)}`` of every case on a grid ten times denser than ``loops``'
+        (:func:`~designer.synthesis.ilc.certificate.dense_responses`): the deployed design's
+        ``dense_certificate`` is taken on them.
 
     Raises
     ------
@@ -362,6 +373,11 @@ def design_ilc(spec: IlcSpec, loops: IlcLoops, *, zpet_spec: ZpetSpec | None = N
             learning_model=spec.learning_model, learning=learning, q=q_ilc(betas, loops.ts_s), ts_s=loops.ts_s,
             betas=betas, bandwidth_hz=q_bandwidth_hz(betas, loops.ts_s) if betas else None))
     deployed = _certified(spec, learning, loops)
+    if dense_cases is not None:
+        deployed = replace(deployed, dense_certificate=deployed_convergence_certificate(
+            deployed.q_response, deployed.learning.freqresp, dense_cases, nominal_id=loops.nominal_id,
+            margin=spec.convergence_margin, growth_tolerance=spec.growth_tolerance,
+            lifted_norm=deployed.certificate.lifted_norm))
     nominal, note = None, ""
     if nominal_study:
         try:
