@@ -89,6 +89,12 @@ class StructuredNoilc:
         What to do when an update fails its certificate (default
         ``problem.spec.fallback``): solve it with PIQP (:mod:`.sparse_qp`)
         and certify that, or raise.
+    fallback_max_iterations : int, optional
+        PIQP's iteration limit in the fallback (default
+        ``problem.spec.max_iterations``, the update's one interior-point
+        budget): a fallback that does not converge within it raises
+        :class:`~designer.errors.SolverError` with PIQP's status instead of
+        running on.
 
     Attributes
     ----------
@@ -105,7 +111,8 @@ class StructuredNoilc:
 
     def __init__(self, problem: NoilcProblem, method: str = "auto", tol: float | None = None,
                  max_iterations: int | None = None, polish: bool = True, max_rounds: int = 20,
-                 correctors: int = 2, fallback: str | None = None) -> None:
+                 correctors: int = 2, fallback: str | None = None,
+                 fallback_max_iterations: int | None = None) -> None:
         if method not in ("auto", "ipm", "active-set"):
             raise SpecError(f"method must be 'auto', 'ipm' or 'active-set', got {method!r}")
         self.problem = problem
@@ -120,6 +127,10 @@ class StructuredNoilc:
         self.fallback = problem.spec.fallback if fallback is None else fallback
         if self.fallback not in ("piqp", "none"):
             raise SpecError(f"fallback must be 'piqp' or 'none', got {self.fallback!r}")
+        self.fallback_max_iterations = int(problem.spec.max_iterations if fallback_max_iterations is None
+                                           else fallback_max_iterations)
+        if self.fallback_max_iterations < 1:
+            raise SpecError(f"fallback_max_iterations must be >= 1, got {self.fallback_max_iterations}")
         n, s = problem.n_samples, problem.sys
         self._k = np.empty((n, s.n_states))
         self._hvv = np.empty(n)
@@ -185,8 +196,9 @@ class StructuredNoilc:
         SolverError
             If the iteration limit is reached or the iteration breaks down
             (status quoted), or if the final KKT certificate exceeds 1e-6
-            and the PIQP fallback (if on) fails too (its status, or its
-            answer fails the same certificate).
+            and the PIQP fallback (if on) fails too (its status, e.g. its
+            iteration limit ``fallback_max_iterations`` reached, or its answer
+            fails the same certificate).
         InfeasibleDesignError
             If the constraints appear infeasible (the primal residual stalls
             while the multipliers diverge), e.g. an error band that the
@@ -231,7 +243,10 @@ class StructuredNoilc:
     def _piqp(self, e_j, u, z_j, target, lo, hi, t0: float, why: str) -> NoilcUpdate:
         """The fallback: PIQP on the sparse state-space QP (:mod:`.sparse_qp`), certified like the others."""
         p = self.problem
-        sol = solve_piqp(p, target, u, lo, hi)
+        try:
+            sol = solve_piqp(p, target, u, lo, hi, {"max_iter": self.fallback_max_iterations})
+        except SolverError as exc:  # both failed: the structured answer's certificate and PIQP within its budget
+            raise SolverError(f"{why}; PIQP fallback: {exc}") from None
         self.last_method = "piqp"
         up = p.make_update(e_j, u, z_j, sol.du, sol.lam, solver="structured-piqp", status="optimal",
                            iterations=sol.iterations, solve_time_s=time.perf_counter() - t0, target=target,

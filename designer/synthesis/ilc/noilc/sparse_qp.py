@@ -24,16 +24,18 @@ variable bounds, ``lam = z_bu - z_bl``, and the answer is certified by
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from designer.errors import InfeasibleDesignError, SolverError
+from designer.errors import InfeasibleDesignError, SolverError, SpecError
 from designer.synthesis.ilc.noilc.problem import NoilcProblem
 
 __all__ = ["PiqpSolution", "solve_piqp", "PIQP_SETTINGS"]
 
-#: PIQP settings of the fallback (tighter than PIQP's defaults; iterative refinement on every step).
+#: PIQP settings of the fallback (tighter than PIQP's defaults; iterative refinement on every step). The structured
+#: law passes its own ``max_iter`` (its ``fallback_max_iterations``): the fallback's budget.
 PIQP_SETTINGS = {"eps_abs": 1e-10, "eps_rel": 1e-11, "eps_duality_gap_abs": 1e-10, "eps_duality_gap_rel": 1e-11,
                  "iterative_refinement_always_enabled": True, "max_iter": 250}
 
@@ -53,7 +55,7 @@ class PiqpSolution:
     iterations : int
         PIQP iterations.
     solve_time_s : float
-        PIQP's setup and solve time [s].
+        Wall time of the setup and solve [s].
     """
 
     du: np.ndarray
@@ -115,7 +117,7 @@ def solve_piqp(problem: NoilcProblem, target: np.ndarray, u_j: np.ndarray, lo: n
     lo, hi : ndarray (N, n_rows)
         Scaled bounds (``+-inf`` where absent).
     settings : dict, optional
-        PIQP settings over :data:`PIQP_SETTINGS`.
+        PIQP settings over :data:`PIQP_SETTINGS` (e.g. ``max_iter``, the budget; checked >= 1).
     change_weight : float, optional
         Solve with this ``Ws`` and ``Wr = 0`` instead of the spec's weights
         (the smallest-error problem of :mod:`.feasibility`).
@@ -130,6 +132,7 @@ def solve_piqp(problem: NoilcProblem, target: np.ndarray, u_j: np.ndarray, lo: n
     import piqp
     import scipy.sparse as sp
 
+    t0 = time.perf_counter()
     nn, nr = problem.n_samples, problem.n_rows
     w, ix, iv, iy = _layout(problem)
     nz = nn * w
@@ -152,8 +155,11 @@ def solve_piqp(problem: NoilcProblem, target: np.ndarray, u_j: np.ndarray, lo: n
     b_eq = np.zeros(n_eq)
     n_dyn = problem.sys.n_states * nn
     b_eq[n_dyn:] = -np.column_stack([np.asarray(target, float), mid]).ravel()
+    merged = {**PIQP_SETTINGS, **(settings or {})}
+    if not (isinstance(merged["max_iter"], int) and merged["max_iter"] >= 1):
+        raise SpecError(f"PIQP max_iter must be an integer >= 1, got {merged['max_iter']!r}")
     solver = piqp.SparseSolver()
-    for key, val in {**PIQP_SETTINGS, **(settings or {})}.items():
+    for key, val in merged.items():
         setattr(solver.settings, key, val)
     solver.setup(sp.diags(p_diag, format="csc"), c, a_eq, b_eq, None, None, None, x_l, x_u)
     status = solver.solve()
@@ -162,9 +168,9 @@ def solve_piqp(problem: NoilcProblem, target: np.ndarray, u_j: np.ndarray, lo: n
     if status == piqp.PIQP_PRIMAL_INFEASIBLE:
         raise InfeasibleDesignError(f"PIQP: status {name} (sparse NOILC QP); relax the limits or the error band")
     if status != piqp.PIQP_SOLVED:
-        raise SolverError(f"PIQP: status {name} after {info.iter} iterations on the sparse NOILC QP "
-                          f"(N = {nn})")
+        raise SolverError(f"PIQP: status {name} after {info.iter} iterations (limit {merged['max_iter']}) in "
+                          f"{time.perf_counter() - t0:.1f} s on the sparse NOILC QP (N = {nn}, {nz} variables)")
     z = np.asarray(solver.result.x)
     lam = (np.asarray(solver.result.z_bu) - np.asarray(solver.result.z_bl))[cols].reshape(nn, nr)
     return PiqpSolution(du=z[base + iv].copy(), lam=np.ascontiguousarray(lam), status=name,
-                        iterations=int(info.iter), solve_time_s=float(info.setup_time + info.solve_time))
+                        iterations=int(info.iter), solve_time_s=time.perf_counter() - t0)

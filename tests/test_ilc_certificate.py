@@ -1,0 +1,147 @@
+"""The deployed ILC design's certificate: eq. 4.9 on a 10x denser grid, the nominal plant held strictly.
+
+* :func:`refine_grid` splits every interval and keeps the design grid's points;
+* :func:`dense_responses` against an independent evaluation of the closed loops
+  (numpy: ``C (zI - A)^-1 B + D`` by a dense solve per frequency);
+* :func:`deployed_convergence_certificate` against numpy on the same responses
+  (``max |1 - Q L T_u|`` per case), and its two tolerances: a nominal plant
+  with ``rho = 1 + 3e-4`` passes the growth tolerance (1e-3) of the design's
+  certificate but fails the strict one; a perturbed case fails only between
+  the design grid's points and is caught on the dense grid;
+* ``slow``: the main problem with ``ilc.learning_model = "robust_fit"`` exits 6,
+  its header is not verified and the command line names the failed certificates.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import tol
+
+import designer.cli as cli
+from designer.errors import SpecError
+from designer.lti.statespace import StateSpace
+from designer.synthesis.ilc.certificate import (NOMINAL_GUARD, convergence_certificate, dense_responses,
+                                                deployed_convergence_certificate, refine_grid)
+
+TS = 1 / 26400
+ROOT = Path(__file__).resolve().parents[1]
+MAIN = ROOT / "problems" / "nss_spiral.toml"
+DENSE_NAME = "ILC convergence (eq. 4.9) on the 10x denser grid, every stable case"
+NOMINAL_NAME = "ILC convergence (eq. 4.9), simulated nominal plant"
+
+
+def _resonant_loop(f_hz: float, zeta: float, gain: float = 1.0) -> StateSpace:
+    """A stable discrete second-order loop ``r -> y`` with unit DC gain times ``gain`` (resonance at ``f_hz``)."""
+    w = 2 * np.pi * f_hz * TS
+    r = np.exp(-zeta * w)
+    a1, a2 = -2 * r * np.cos(w * np.sqrt(1 - zeta ** 2)), r ** 2
+    a = np.array([[-a1, -a2], [1.0, 0.0]])
+    b = np.array([[1.0], [0.0]])
+    c = np.array([[gain * (1 + a1 + a2), 0.0]])
+    return StateSpace(a=a, b=b, c=c, d=np.zeros((1, 1)), ts_s=TS)
+
+
+def _numpy_response(ss: StateSpace, f_hz: np.ndarray) -> np.ndarray:
+    z = np.exp(2j * np.pi * f_hz * TS)
+    n = ss.a.shape[0]
+    return np.array([(ss.c @ np.linalg.solve(zk * np.eye(n) - ss.a, ss.b))[0, 0] + ss.d[0, 0] for zk in z])
+
+
+def test_refine_grid_splits_every_interval_and_keeps_the_points():
+    f = np.array([1.0, 2.0, 4.0, 10.0])
+    d = refine_grid(f, 10)
+    assert d.size == 10 * (f.size - 1) + 1 and np.all(np.diff(d) > 0)
+    assert np.all(np.isin(f, d))
+    np.testing.assert_allclose(d[:11], np.linspace(1.0, 2.0, 11), rtol=0, atol=1e-12)
+    with pytest.raises(SpecError):
+        refine_grid([2.0, 1.0], 10)
+
+
+def test_dense_responses_are_the_loops_frequency_responses():
+    loops = {"nominal": _resonant_loop(3000.0, 0.05), "low": _resonant_loop(2500.0, 0.02, 0.8)}
+    f = np.geomspace(1.0, 0.5 / TS, 60)
+    cases = {"nominal": (f, _numpy_response(loops["nominal"], f)), "low": (f, _numpy_response(loops["low"], f)),
+             "unstable": None}
+    dense = dense_responses(cases, loops)
+    assert dense["unstable"] is None
+    for cid, ss in loops.items():
+        fd, tu = dense[cid]
+        np.testing.assert_array_equal(fd, refine_grid(f, 10))
+        ref = _numpy_response(ss, fd)
+        np.testing.assert_allclose(tu, ref, rtol=0, atol=tol(1e-10) * np.max(np.abs(ref)))
+    with pytest.raises(SpecError, match="low"):
+        dense_responses(cases, {"nominal": loops["nominal"]})
+
+
+def _learning(f_hz: np.ndarray) -> np.ndarray:
+    return np.full(np.shape(f_hz), 0.5 + 0j)
+
+
+def _unit_q(f_hz: np.ndarray) -> np.ndarray:
+    return np.ones(np.shape(f_hz))
+
+
+def _cases(nominal_excess: float, perturbed_excess: float, f_hz: np.ndarray) -> dict:
+    """``T_u`` such that ``1 - 0.5 T_u`` has modulus ``1 + excess`` in a narrow band near 9 kHz (0.5 elsewhere)."""
+    def tu(excess: float) -> np.ndarray:
+        bump = np.exp(-0.5 * ((f_hz - 9000.0) / 0.4) ** 2)  # 0.4 Hz wide: between the coarse grid's points
+        rho = 0.5 + (0.5 + excess) * bump
+        return 2 * (1 - rho * np.exp(1j * 0.0))  # real: 1 - 0.5 T_u = rho
+    return {"nominal": (f_hz, tu(nominal_excess)), "p1": (f_hz, tu(perturbed_excess)), "unstable": None}
+
+
+def test_deployed_certificate_agrees_with_numpy_and_holds_the_nominal_strictly():
+    f = np.linspace(8990.0, 9010.0, 20001)  # the bump's peak, 9000 Hz, is a grid point
+    cases = _cases(3e-4, 5e-4, f)
+    cert = deployed_convergence_certificate(_unit_q, _learning, cases, nominal_id="nominal", margin=0.05,
+                                            growth_tolerance=1e-3)
+    for cid in ("nominal", "p1"):
+        ff, tu = cases[cid]
+        rho = np.abs(1 - _unit_q(ff) * _learning(ff) * tu)  # numpy on the same responses
+        assert cert.rho_max[cid] == pytest.approx(float(rho.max()), rel=0, abs=tol(1e-12))
+    assert cert.rho_max["nominal"] == pytest.approx(1 + 3e-4, abs=tol(1e-9))
+    assert not cert.case_passed("nominal") and cert.case_passed("p1") and not cert.passed
+    assert cert.tolerance("nominal") == NOMINAL_GUARD and cert.tolerance("p1") == 1e-3 and cert.grid_factor == 10
+    assert cert.rho_max["unstable"] == np.inf and not cert.case_passed("unstable")
+    # the design's certificate (one growth tolerance for every case) passes the same nominal plant
+    loose = convergence_certificate(_unit_q, _learning, cases, 0.05, 1e-3)
+    assert loose.case_passed("nominal") and loose.case_passed("p1")
+
+
+def test_a_violation_between_the_design_grid_points_is_caught_on_the_dense_grid():
+    coarse = np.linspace(8990.0, 9010.0, 11) + 1.0  # 2 Hz apart, the bump's peak between two points
+    fine = refine_grid(coarse, 10)
+    coarse_cases, fine_cases = _cases(0.0, 2e-3, coarse), _cases(0.0, 2e-3, fine)
+    on_design = deployed_convergence_certificate(_unit_q, _learning, coarse_cases, nominal_id="nominal",
+                                                 margin=0.05, growth_tolerance=1e-3)
+    on_dense = deployed_convergence_certificate(_unit_q, _learning, fine_cases, nominal_id="nominal", margin=0.05,
+                                                growth_tolerance=1e-3)
+    assert on_design.case_passed("p1") and not on_dense.case_passed("p1")
+    assert on_dense.worst_case in ("p1", "unstable") and on_dense.case_passed("nominal")
+
+
+def test_deployed_certificate_needs_the_nominal_case():
+    f = np.linspace(1.0, 100.0, 5)
+    with pytest.raises(SpecError, match="nominal"):
+        deployed_convergence_certificate(_unit_q, _learning, {"a": (f, np.zeros(5, complex))}, nominal_id="nominal",
+                                         margin=0.05, growth_tolerance=1e-3)
+
+
+@pytest.mark.slow
+def test_robust_fit_deployed_exits_6_and_names_the_failed_ilc_certificates(tmp_path, capsys):
+    out = tmp_path / "fit"
+    code = cli.main(["run", str(MAIN), "--out", str(out), "--quiet", "--set", 'ilc.learning_model="robust_fit"',
+                     "--stages", "ilc,export"])
+    err = capsys.readouterr().err
+    assert code == 6, err
+    summary = json.loads((out / "summary.json").read_text())
+    failed = summary["certificates"]["failed"]
+    assert DENSE_NAME in failed and NOMINAL_NAME in failed and summary["certificates"]["verified"] is False
+    header = (out / "coefficients.h").read_text()
+    assert "#define DESIGNER_EXPORT_VERIFIED 0" in header
+    for name in failed:
+        assert f"designer: certificate FAILED: {name}:" in err
