@@ -3,8 +3,8 @@
 Case (``benchmarks/_standin.py``): the tight error band (2 % of the unconstrained update's largest error) whose
 structured answer fails its certificate (``tests/test_noilc_certificate.py``). With the fallback's iteration limit
 below what PIQP needs, the update raises :class:`~designer.errors.SolverError` quoting both failures (the
-structured certificate and PIQP's status with its limit) instead of running on; the limit is the spec's
-``max_iterations`` unless given, and an invalid one is refused.
+structured certificate and PIQP's status with its limit) instead of running on; the limit is
+``FALLBACK_ITERATION_RATIO`` times the spec's ``max_iterations`` unless given, and an invalid one is refused.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import pytest
 from benchmarks._standin import standin_case
 from designer.errors import SolverError, SpecError
 from designer.synthesis.ilc.noilc import StructuredNoilc, noilc_problem, solve_piqp
+from designer.synthesis.ilc.noilc.ipm import FALLBACK_ITERATION_RATIO
 
 N = 2000
 
@@ -38,9 +39,9 @@ def test_fallback_over_its_budget_reports_both_failures(tight):
 
 def test_fallback_budget_defaults_to_the_spec_iteration_limit(tight):
     c, p = tight
-    assert StructuredNoilc(p).fallback_max_iterations == p.spec.max_iterations
-    q = noilc_problem(c["model"], replace(c["spec"], max_iterations=42), band_mask=c["mask"])
-    assert StructuredNoilc(q).fallback_max_iterations == 42
+    assert StructuredNoilc(p).fallback_max_iterations == int(FALLBACK_ITERATION_RATIO * p.spec.max_iterations)
+    q = noilc_problem(c["model"], replace(c["spec"], max_iterations=40), band_mask=c["mask"])
+    assert StructuredNoilc(q).fallback_max_iterations == 100
     with pytest.raises(SpecError):
         StructuredNoilc(p, fallback_max_iterations=0)
 

@@ -284,6 +284,16 @@ def _deployed_summary(r: IlcReport) -> dict:
            "reduction_after_4_nominal": red[nid], "reduction_after_4_min_stable": min(red.values()),
            "reduction_after_4": dict(red), "monotone_l2": r.case_monotone,
            "residual_bands": [b.to_dict() for b in residual(r)]}
+    dense = r.design.deployed.dense_certificate
+    if dense is not None:
+        stable = [c for c in dense.rho_max if c not in r.loops.unstable_cases]
+        others = [c for c in stable if c != nid]
+        out["dense_grid"] = {"passed": all(dense.case_passed(c) for c in stable), "grid_factor": dense.grid_factor,
+                             "grid_points": dense.n_freq, "nominal_tolerance": dense.tolerance(nid),
+                             "growth_tolerance": dense.growth_tolerance, "nominal_rho_max": dense.rho_max[nid],
+                             "perturbed_rho_max": max((dense.rho_max[c] for c in others), default=None),
+                             "margin": dense.margin, "worst_case": dense.worst_case, "worst_f_hz": dense.worst_f_hz,
+                             "failed": [c for c in stable if not dense.case_passed(c)]}
     if r.bound is not None:
         out["bound"] = bound_summary(r.bound)
     fir = r.design.deployed.fir

@@ -41,6 +41,9 @@ __all__ = ["StructuredNoilc"]
 
 #: Largest KKT residual (relative, see KktResiduals.worst: with the duality-gap bound on the trial cost) accepted.
 CERTIFICATE_TOL = 1e-6
+#: PIQP's iteration limit in the fallback over the update's interior-point limit (``[noilc] max_iterations``):
+#: a proximal interior point without centrality correctors takes more, shorter steps than the structured one.
+FALLBACK_ITERATION_RATIO = 2.5
 #: Active samples in a row of an amplitude row from which the exact active-set rounds go first.
 _LONG_RUN = 100
 
@@ -91,10 +94,10 @@ class StructuredNoilc:
         and certify that, or raise.
     fallback_max_iterations : int, optional
         PIQP's iteration limit in the fallback (default
-        ``problem.spec.max_iterations``, the update's one interior-point
-        budget): a fallback that does not converge within it raises
-        :class:`~designer.errors.SolverError` with PIQP's status instead of
-        running on.
+        :data:`FALLBACK_ITERATION_RATIO` times ``problem.spec.max_iterations``,
+        the ``[noilc]`` table's budget of an update): a fallback that does not
+        converge within it raises :class:`~designer.errors.SolverError` with
+        PIQP's status instead of running on.
 
     Attributes
     ----------
@@ -127,8 +130,8 @@ class StructuredNoilc:
         self.fallback = problem.spec.fallback if fallback is None else fallback
         if self.fallback not in ("piqp", "none"):
             raise SpecError(f"fallback must be 'piqp' or 'none', got {self.fallback!r}")
-        self.fallback_max_iterations = int(problem.spec.max_iterations if fallback_max_iterations is None
-                                           else fallback_max_iterations)
+        self.fallback_max_iterations = int(FALLBACK_ITERATION_RATIO * problem.spec.max_iterations
+                                           if fallback_max_iterations is None else fallback_max_iterations)
         if self.fallback_max_iterations < 1:
             raise SpecError(f"fallback_max_iterations must be >= 1, got {self.fallback_max_iterations}")
         n, s = problem.n_samples, problem.sys
