@@ -249,7 +249,8 @@ class StructuredNoilc:
         try:
             sol = solve_piqp(p, target, u, lo, hi, {"max_iter": self.fallback_max_iterations})
         except SolverError as exc:  # both failed: the structured answer's certificate and PIQP within its budget
-            raise SolverError(f"{why}; PIQP fallback: {exc}") from None
+            raise SolverError(f"structured NOILC and its PIQP fallback failed: {exc}; the structured answer: "
+                              f"{why.removeprefix('structured NOILC: ')}") from None
         self.last_method = "piqp"
         up = p.make_update(e_j, u, z_j, sol.du, sol.lam, solver="structured-piqp", status="optimal",
                            iterations=sol.iterations, solve_time_s=time.perf_counter() - t0, target=target,
