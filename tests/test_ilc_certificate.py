@@ -121,7 +121,7 @@ def test_a_violation_between_the_design_grid_points_is_caught_on_the_dense_grid(
     on_dense = deployed_convergence_certificate(_unit_q, _learning, fine_cases, nominal_id="nominal", margin=0.05,
                                                 growth_tolerance=1e-3)
     assert on_design.case_passed("p1") and not on_dense.case_passed("p1")
-    assert on_dense.worst_case in ("p1", "unstable") and on_dense.case_passed("nominal")
+    assert on_dense.case_passed("nominal") and on_dense.case_worst_f_hz["p1"] == pytest.approx(9000.0, abs=0.2)
 
 
 def test_deployed_certificate_needs_the_nominal_case():

@@ -292,8 +292,10 @@ def _deployed_summary(r: IlcReport) -> dict:
                              "grid_points": dense.n_freq, "nominal_tolerance": dense.tolerance(nid),
                              "growth_tolerance": dense.growth_tolerance, "nominal_rho_max": dense.rho_max[nid],
                              "perturbed_rho_max": max((dense.rho_max[c] for c in others), default=None),
-                             "margin": dense.margin, "worst_case": dense.worst_case, "worst_f_hz": dense.worst_f_hz,
-                             "failed": [c for c in stable if not dense.case_passed(c)]}
+                             "margin": dense.margin,
+                             "failed": {c: {"rho_max": dense.rho_max[c], "margin": dense.case_margin[c],
+                                            "f_hz": dense.case_worst_f_hz[c]}
+                                        for c in stable if not dense.case_passed(c)}}
     if r.bound is not None:
         out["bound"] = bound_summary(r.bound)
     fir = r.design.deployed.fir

@@ -60,15 +60,16 @@ def _dense_certificate(r: IlcReport) -> list[Certificate]:
     value = (f"{len(stable) - len(failed)}/{len(stable)} stable cases; nominal max rho {cert.rho_max[nid]:.7f}"
              + (f", perturbed max rho {cert.rho_max[worst]:.6f} ({worst})" if worst else "")
              + f", smallest margin {cert.margin:.3f}")
-    limit = (f"nominal rho <= 1 + {cert.tolerance(nid):g} (strict, a rounding guard), perturbed rho <= "
-             f"{1 + cert.growth_tolerance:g}, margin >= {cert.required_margin}")
+    guard = cert.tolerance(nid)
+    limit = (f"nominal rho <= 1 + {guard:g} (strict eq. 4.9 up to a guard"
+             + (f" {cert.growth_tolerance / guard:.0f}x below the growth tolerance" if guard > 0 else "")
+             + f"), perturbed rho <= {1 + cert.growth_tolerance:g}, margin >= {cert.required_margin}")
     fails = "; ".join(f"{c}{' (nominal)' if c == nid else ''}: max rho {cert.rho_max[c]:.6f}, margin "
-                      f"{cert.case_margin[c]:.3f}" for c in failed)
+                      f"{cert.case_margin[c]:.3f} (near {cert.case_worst_f_hz[c]:.0f} Hz)" for c in failed)
     return [Certificate(f"ILC convergence (eq. 4.9) on the {cert.grid_factor}x denser grid, every stable case",
                         bool(stable) and not failed, value, limit,
-                        "; ".join(x for x in ((f"fails: {fails}; worst {cert.worst_case} near "
-                                               f"{cert.worst_f_hz:.0f} Hz" if failed else ""),
-                                              f"{cert.n_freq} grid points", _lifted_note(r)) if x),
+                        "; ".join(x for x in (f"fails: {fails}" if failed else "", f"{cert.n_freq} grid points",
+                                              _lifted_note(r)) if x),
                         role="deployed")]
 
 

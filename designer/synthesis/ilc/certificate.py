@@ -32,7 +32,7 @@ them between.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import MappingProxyType
 
 import numpy as np
@@ -95,6 +95,8 @@ class ConvergenceCertificate:
         ``rho <= 1 + nominal_tolerance`` for ``nominal_id`` (``None``: the growth tolerance).
     grid_factor : int
         Points of the grid checked over those of the design grid (1: the design grid).
+    case_worst_f_hz : Mapping
+        ``{case_id: frequency of the case's largest rho excess, or of its smallest margin}`` [Hz] (stable cases).
     """
 
     passed: bool
@@ -110,10 +112,12 @@ class ConvergenceCertificate:
     nominal_id: str = ""
     nominal_tolerance: float | None = None
     grid_factor: int = 1
+    case_worst_f_hz: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self):
         object.__setattr__(self, "rho_max", MappingProxyType(dict(self.rho_max)))
         object.__setattr__(self, "case_margin", MappingProxyType(dict(self.case_margin)))
+        object.__setattr__(self, "case_worst_f_hz", MappingProxyType(dict(self.case_worst_f_hz)))
 
     def tolerance(self, case_id: str) -> float:
         """``eps`` of one case: ``nominal_tolerance`` for the nominal plant if set, else the growth tolerance.
@@ -198,7 +202,7 @@ def convergence_certificate(q_fn: Callable[[np.ndarray], np.ndarray], l_fn: Call
     """
     tol = {cid: nominal_tolerance if cid == nominal_id and nominal_tolerance is not None else growth_tolerance
            for cid in cases}
-    rho_max, case_margin = {}, {}
+    rho_max, case_margin, case_f = {}, {}, {}
     worst, worst_f, worst_score = "", 0.0, np.inf
     n_freq = 0
     for cid, pair in cases.items():
@@ -213,6 +217,7 @@ def convergence_certificate(q_fn: Callable[[np.ndarray], np.ndarray], l_fn: Call
         n_freq += int(np.size(f))
         excess = 1 + tol[cid] - r
         score, k = (excess, kr) if excess < m - margin else (m - margin, km)
+        case_f[cid] = float(f[k])
         if score < worst_score:
             worst, worst_f, worst_score = cid, float(f[k]), score
     passed = all(case_margin[c] >= margin and rho_max[c] <= 1 + tol[c] + 1e-12 for c in case_margin)
@@ -221,7 +226,8 @@ def convergence_certificate(q_fn: Callable[[np.ndarray], np.ndarray], l_fn: Call
                                   required_margin=margin, growth_tolerance=growth_tolerance, rho_max=rho_max,
                                   case_margin=case_margin, worst_case=worst, worst_f_hz=worst_f, n_freq=n_freq,
                                   lifted_norm=lifted_norm, nominal_id=nominal_id if nominal_tolerance is not None
-                                  else "", nominal_tolerance=nominal_tolerance, grid_factor=int(grid_factor))
+                                  else "", nominal_tolerance=nominal_tolerance, grid_factor=int(grid_factor),
+                                  case_worst_f_hz=case_f)
 
 
 def refine_grid(f_hz: ArrayLike, factor: int) -> np.ndarray:
