@@ -314,7 +314,15 @@ def deployed_convergence_certificate(q_fn: Callable[[np.ndarray], np.ndarray],
         raise SpecError(f"deployed_convergence_certificate: the nominal case {nominal_id!r} is not among the cases")
     if not 0 <= nominal_guard < np.inf:
         raise SpecError(f"nominal_guard must be finite and >= 0, got {nominal_guard!r}")
-    return convergence_certificate(q_fn, l_fn, dense_cases, margin, growth_tolerance, lifted_norm,
+    # the cases' dense grids share most points (the log part): the filters are evaluated once on their union
+    grids = [pair[0] for pair in dense_cases.values() if pair is not None]
+    f_all = np.unique(np.concatenate(grids)) if grids else np.zeros(0)
+    q_all, l_all = (np.asarray(q_fn(f_all)), np.asarray(l_fn(f_all))) if grids else (None, None)
+
+    def on_union(values: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+        return lambda f: values[np.searchsorted(f_all, f)]
+
+    return convergence_certificate(on_union(q_all), on_union(l_all), dense_cases, margin, growth_tolerance, lifted_norm,
                                    nominal_id=nominal_id, nominal_tolerance=min(nominal_guard, growth_tolerance),
                                    grid_factor=grid_factor)
 
