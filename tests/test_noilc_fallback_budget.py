@@ -3,7 +3,8 @@
 Case (``benchmarks/_standin.py``): the tight error band (2 % of the unconstrained update's largest error) whose
 structured answer fails its certificate (``tests/test_noilc_certificate.py``). With the fallback's iteration limit
 below what PIQP needs, the update raises :class:`~designer.errors.SolverError` quoting both failures (the
-structured certificate and PIQP's status with its limit) instead of running on; the limit is
+structured certificate and PIQP's status with its limit) instead of running on, and once the law has spent
+its budget every later update that needs the fallback fails at once; the budget is
 ``FALLBACK_ITERATION_RATIO`` times the spec's ``max_iterations`` unless given, and an invalid one is refused.
 """
 
@@ -34,7 +35,10 @@ def test_fallback_over_its_budget_reports_both_failures(tight):
         law.update(c["e0"], c["u0"], c["z0"])
     msg = str(exc.value)
     assert "InaccurateSolution" in msg and "PIQP fallback" in msg and "MAX_ITER" in msg.upper()
-    assert "after 3 iterations (limit 3)" in msg
+    assert "after 3 iterations (limit 3)" in msg and law.fallback_iterations == 3
+    # the budget is the law's over its updates (one run): spent, the next failing update raises at once
+    with pytest.raises(SolverError, match="budget of 3 PIQP iterations is spent"):
+        law.update(c["e0"], c["u0"], c["z0"])
 
 
 def test_fallback_budget_defaults_to_the_spec_iteration_limit(tight):

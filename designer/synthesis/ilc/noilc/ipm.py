@@ -93,11 +93,15 @@ class StructuredNoilc:
         ``problem.spec.fallback``): solve it with PIQP (:mod:`.sparse_qp`)
         and certify that, or raise.
     fallback_max_iterations : int, optional
-        PIQP's iteration limit in the fallback (default
+        The fallback's budget: PIQP iterations this law may spend over all its
+        updates (one law learns one run of trials; default
         :data:`FALLBACK_ITERATION_RATIO` times ``problem.spec.max_iterations``,
-        the ``[noilc]`` table's budget of an update): a fallback that does not
-        converge within it raises :class:`~designer.errors.SolverError` with
-        PIQP's status instead of running on.
+        the ``[noilc]`` table's limit of an update). An update whose fallback
+        does not converge within what is left raises
+        :class:`~designer.errors.SolverError` with PIQP's status instead of
+        running on, and so does every update after the budget is spent: a
+        run whose updates keep needing the fallback ends failed, not after
+        hours of fallbacks.
 
     Attributes
     ----------
@@ -108,6 +112,8 @@ class StructuredNoilc:
         Outcome of the last active-set solve (warm start or polish).
     last_method : str
         ``"active-set"`` or ``"ipm"``: what produced the last update.
+    fallback_iterations : int
+        PIQP iterations the fallback has spent so far (at most ``fallback_max_iterations``).
     """
 
     solver_name = "structured"
@@ -134,6 +140,7 @@ class StructuredNoilc:
                                            if fallback_max_iterations is None else fallback_max_iterations)
         if self.fallback_max_iterations < 1:
             raise SpecError(f"fallback_max_iterations must be >= 1, got {self.fallback_max_iterations}")
+        self.fallback_iterations = 0
         n, s = problem.n_samples, problem.sys
         self._k = np.empty((n, s.n_states))
         self._hvv = np.empty(n)
@@ -246,11 +253,19 @@ class StructuredNoilc:
     def _piqp(self, e_j, u, z_j, target, lo, hi, t0: float, why: str) -> NoilcUpdate:
         """The fallback: PIQP on the sparse state-space QP (:mod:`.sparse_qp`), certified like the others."""
         p = self.problem
+        structured = why.removeprefix("structured NOILC: ")
+        left = self.fallback_max_iterations - self.fallback_iterations
+        if left < 1:
+            raise SolverError(f"structured NOILC and its PIQP fallback failed: the fallback's budget of "
+                              f"{self.fallback_max_iterations} PIQP iterations is spent by this law's earlier "
+                              f"updates; the structured answer: {structured}")
         try:
-            sol = solve_piqp(p, target, u, lo, hi, {"max_iter": self.fallback_max_iterations})
+            sol = solve_piqp(p, target, u, lo, hi, {"max_iter": left})
         except SolverError as exc:  # both failed: the structured answer's certificate and PIQP within its budget
+            self.fallback_iterations = self.fallback_max_iterations
             raise SolverError(f"structured NOILC and its PIQP fallback failed: {exc}; the structured answer: "
-                              f"{why.removeprefix('structured NOILC: ')}") from None
+                              f"{structured}") from None
+        self.fallback_iterations += sol.iterations
         self.last_method = "piqp"
         up = p.make_update(e_j, u, z_j, sol.du, sol.lam, solver="structured-piqp", status="optimal",
                            iterations=sol.iterations, solve_time_s=time.perf_counter() - t0, target=target,

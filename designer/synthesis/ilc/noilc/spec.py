@@ -179,9 +179,9 @@ class NoilcSpec:
         choices=("auto", "riccati", "structured", "dense"))
     tol: float = param(1e-8, doc="relative KKT tolerance of the structured interior point before its "
                        "active-set polish", gt=0, lt=1e-3)
-    max_iterations: int = param(100, doc="interior-point iteration limit of an update (the structured solver's; "
-                                 "the PIQP fallback gets 2.5 times as many: an update neither solves within "
-                                 "its limit is reported failed)", min=5, max=10_000)
+    max_iterations: int = param(100, doc="interior-point iteration limit of an update (the structured solver's); "
+                                 "the PIQP fallback may spend 2.5 times as many over a run of updates: an update "
+                                 "neither solves within them is reported failed", min=5, max=10_000)
     fallback: Literal["piqp", "none"] = param(
         "piqp", doc="when the structured update fails its KKT certificate: solve the same state-space QP with "
                     "PIQP and certify that answer the same way (none: raise)", choices=("piqp", "none"))
