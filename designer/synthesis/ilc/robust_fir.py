@@ -220,6 +220,8 @@ class _Case:
     q: np.ndarray
     rows: np.ndarray
     rows_ri: np.ndarray  # (2, n, taps): real and imaginary part of ``rows``, contiguous (real products)
+    offset: np.ndarray | None = None  # ``g = offset + C l``: a fixed filter's share (a correction's base)
+    margin: np.ndarray | None = None  # the margin per point (default: :func:`_point_margin`)
 
 
 def _cases(cases: CaseResponses, q_fn: Callable[[np.ndarray], np.ndarray], spec: RobustFirSpec, ts_s: float) -> list[_Case]:
@@ -248,7 +250,7 @@ def _cone_rows(c: _Case, idx: np.ndarray, spec: RobustFirSpec, nx: int,
                s0: int) -> tuple[sp.csr_matrix, np.ndarray]:
     """``(A, b)`` of ``|1 - g| <= 1 + slack - m s``, ``|g| <= s`` at points ``idx`` (``b - A x`` in SOC(3)).
 
-    ``g = Q L T_u``; ``s`` are the points' auxiliary variables from column ``s0`` on. Together the two cones
+    ``g = Q L T_u`` (plus the case's ``offset``, if any); ``s`` are the points' auxiliary variables from column ``s0`` on. Together the two cones
     are eq. 4.9 with the certificate's normalised margin ``m``: ``1 - |1 - g| >= m |g| - slack``. Where ``Q`` is
     nearly 0 that cone lies within ``Q`` of its boundary for every ``L``, which an interior-point method cannot
     resolve; there it is replaced by ``m |z| <= Re z`` with ``z = L T_u`` (homogeneous, well scaled), which
@@ -261,7 +263,7 @@ def _cone_rows(c: _Case, idx: np.ndarray, spec: RobustFirSpec, nx: int,
     r0, r1 = 6 * np.arange(m), 6 * np.arange(m) + 3
     hom = q < _Q_HOMOGENEOUS
     z = g / q[:, None]
-    mp = _point_margin(q, spec)
+    mp = _point_margin(q, spec) if c.margin is None else c.margin[idx]
     b[r0] = np.where(hom, 0.0, 1 + c.slack)
     a[r0[hom]] = -z[hom].real / spec.margin
     a[r0 + 1] = np.where(hom[:, None], -z.real, g.real)
@@ -269,6 +271,12 @@ def _cone_rows(c: _Case, idx: np.ndarray, spec: RobustFirSpec, nx: int,
     a[r0 + 2] = np.where(hom[:, None], -z.imag, g.imag)
     a[r1 + 1] = -g.real
     a[r1 + 2] = -g.imag
+    if c.offset is not None:  # g = o + C l: the cones' constant parts move by o (Q is not small there)
+        o = c.offset[idx]
+        b[r0 + 1] -= o.real
+        b[r0 + 2] -= o.imag
+        b[r1 + 1] += o.real
+        b[r1 + 2] += o.imag
     keep = ~hom
     aux = sp.coo_matrix((np.r_[mp[keep], -np.ones(m)], (np.r_[r0[keep], r1], np.r_[cols[keep], cols])),
                         shape=(6 * m, nx))
