@@ -29,6 +29,7 @@ from designer.synthesis.ilc.design import IlcDesign, IlcFilters, design_ilc
 from designer.synthesis.ilc.loops import IlcLoops, ilc_loops
 from designer.synthesis.ilc.q_design import QDesign
 from designer.synthesis.ilc.spec import IlcSpec
+from designer.synthesis.ilc.verify_grid import verification_cases
 
 NAME = "ilc"
 TITLE = "Iterative learning control for multiple spirals"
@@ -134,8 +135,11 @@ def run(ctx: RunContext) -> StageOutput:
                       feedforward_zpet=sp.zpet_shaped.zpet)
     ctx.progress.step(f"ILC design ({spec.learning_model} learning model, Q_ILC, convergence certificate)")
     alternatives = ALTERNATIVE_MODELS + (("robust_fir",) if spec.learning_model == "robust_fit" else ())
+    # the fitted filter's correction holds eq. 4.9 on the certificate's denser grid too
+    verify = (verification_cases(ctrl.ss(), [(cid, d.ss) for cid, d in case_models])
+              if spec.learning_model == "robust_fit" else None)
     design = design_ilc(spec, loops, zpet_spec=prob.section("zpet"), alternatives=alternatives,
-                        nominal_study=spec.deterministic_design == "nominal")
+                        nominal_study=spec.deterministic_design == "nominal", verify=verify)
     setup = TrialSetup(sim=sp.sim_shaped, y_d_track=tr.pos_track, u1_track=sp.u1_shaped,
                        disturbances=ctx.data("disturbances"), learning=design.learning, q=design.q,
                        model_sim=LoopSimulator(pss, ctrl.ss()),

@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike
 from designer.errors import CertificateError, InfeasibleDesignError, SpecError
 from designer.lti.noncausal import Noncausal
 from designer.lti.zpk import Zpk
-from designer.synthesis.ilc.certificate import (ConvergenceCertificate, convergence_certificate,
+from designer.synthesis.ilc.certificate import (CaseResponses, ConvergenceCertificate, convergence_certificate,
                                                 lifted_convergence_norm, lifted_norms)
 from designer.synthesis.ilc.fir_design import RobustFirDesign, robust_fir_design
 from designer.synthesis.ilc.fit_design import FitDesign, robust_fit_design
@@ -238,12 +238,13 @@ def _optimised_q(spec: IlcSpec, learning: Noncausal, loops: IlcLoops) -> tuple[Q
     return qd, note
 
 
-def _certified(spec: IlcSpec, learning: Noncausal | None, loops: IlcLoops) -> IlcFilters:
+def _certified(spec: IlcSpec, learning: Noncausal | None, loops: IlcLoops,
+               verify: CaseResponses | None = None) -> IlcFilters:
     """``Q_ILC`` by the table (``L`` too for the robust models) and the certificate on every case; the nominal must pass."""
     ts = loops.ts_s
     qd, note, fir, fit = None, "", None, None
     if spec.learning_model == "robust_fit":
-        fit = robust_fit_design(spec, loops)
+        fit = robust_fit_design(spec, loops, verify=verify)
         learning, betas, q = fit.learning, (), unit_q(ts)
         if not fit.all_certified:
             note = (f"the fitted F is certified on {fit.cases_certified}/{fit.cases_stable} stable cases only "
@@ -323,7 +324,8 @@ def nominal_plant_design(spec: IlcSpec, loops: IlcLoops, learning_model: str, *,
 
 
 def design_ilc(spec: IlcSpec, loops: IlcLoops, *, zpet_spec: ZpetSpec | None = None, certify: bool = True,
-               nominal_study: bool = False, alternatives: Sequence[str] = ()) -> IlcDesign:
+               nominal_study: bool = False, alternatives: Sequence[str] = (),
+               verify: CaseResponses | None = None) -> IlcDesign:
     """The ZPET-ILC design of one loop (module doc).
 
     Parameters
@@ -344,6 +346,9 @@ def design_ilc(spec: IlcSpec, loops: IlcLoops, *, zpet_spec: ZpetSpec | None = N
     alternatives : sequence of str
         Learning models for which to design the nominal-plant design too (a robust model: its design over
         the plant cases, as if deployed).
+    verify : Mapping, optional
+        The plant cases on the certificate's denser grids (:mod:`designer.synthesis.ilc.verify_grid`): the
+        ``"robust_fit"`` correction holds eq. 4.9 there too.
 
     Raises
     ------
@@ -361,7 +366,7 @@ def design_ilc(spec: IlcSpec, loops: IlcLoops, *, zpet_spec: ZpetSpec | None = N
         return IlcDesign(deployed=IlcFilters(
             learning_model=spec.learning_model, learning=learning, q=q_ilc(betas, loops.ts_s), ts_s=loops.ts_s,
             betas=betas, bandwidth_hz=q_bandwidth_hz(betas, loops.ts_s) if betas else None))
-    deployed = _certified(spec, learning, loops)
+    deployed = _certified(spec, learning, loops, verify)
     nominal, note = None, ""
     if nominal_study:
         try:
@@ -371,7 +376,8 @@ def design_ilc(spec: IlcSpec, loops: IlcLoops, *, zpet_spec: ZpetSpec | None = N
     alts = {}
     for model in alternatives:
         try:
-            alts[model] = (_certified(replace(spec, learning_model=model), None, loops) if model in _ROBUST_MODELS
+            alts[model] = (_certified(replace(spec, learning_model=model), None, loops, verify)
+                           if model in _ROBUST_MODELS
                            else nominal_plant_design(spec, loops, model, zpet_spec=zpet_spec))
         except (InfeasibleDesignError, CertificateError):
             alts[model] = None

@@ -40,7 +40,7 @@ from designer.lti.noncausal import Fir, Noncausal
 from designer.synthesis.ilc.certificate import BAND_GAIN, CaseResponses
 from designer.synthesis.ilc.robust_fir import RobustFirSolution, RobustFirSpec, _binding, _Case, _solve, _worst_peaks
 
-__all__ = ["combined_fir", "corrected_learning"]
+__all__ = ["fir_response", "combined_fir", "corrected_learning"]
 
 
 def combined_fir(base: Noncausal, taps: np.ndarray, preview_samples: int) -> Noncausal:
@@ -69,9 +69,26 @@ def _rows(f_hz: np.ndarray, tu: np.ndarray, spec: RobustFirSpec, ts_s: float) ->
     return np.exp(-2j * np.pi * ts_s * np.outer(f_hz, k)) * tu[:, None]
 
 
-def _response(taps: np.ndarray, f_hz: np.ndarray, spec: RobustFirSpec, ts_s: float) -> np.ndarray:
-    w = 2 * np.pi * f_hz * ts_s
-    return np.polyval(taps[::-1], np.exp(-1j * w)) * np.exp(1j * w * spec.preview_samples)
+def fir_response(taps: np.ndarray, preview_samples: int, f_hz: np.ndarray, ts_s: float) -> np.ndarray:
+    """``sum_k f_k e^{-j w (k - p)}`` on ``f_hz`` by Horner's rule in ``e^{-j w}`` (stable on the unit circle).
+
+    Parameters
+    ----------
+    taps : numpy.ndarray
+        ``f_k``.
+    preview_samples : int
+        Preview ``p``.
+    f_hz : numpy.ndarray
+        Frequencies [Hz].
+    ts_s : float
+        Sample time [s].
+    """
+    w = 2 * np.pi * np.asarray(f_hz, float) * ts_s
+    return np.polyval(np.asarray(taps, float)[::-1], np.exp(-1j * w)) * np.exp(1j * w * preview_samples)
+
+
+def _base_response(base: Noncausal, f_hz: np.ndarray) -> np.ndarray:
+    return fir_response(base.causal.taps, base.preview_samples, f_hz, base.causal.ts_s)
 
 
 #: Margin of the points outside the learning band (it keeps the cone's auxiliary variable bounded).
@@ -116,7 +133,7 @@ def _grids(cases: CaseResponses, verify: CaseResponses | None, base: Noncausal) 
         fa, tua = (f, tu) if extra is None else (np.r_[f, extra[0]], np.r_[tu, extra[1]])
         order = np.argsort(fa, kind="stable")  # one increasing grid: the violation's peaks along frequency
         fa, tua = fa[order], tua[order]
-        out.append((cid, (f, tu, base.freqresp(f) * tu), (fa, tua, base.freqresp(fa) * tua)))
+        out.append((cid, (f, tu, _base_response(base, f) * tu), (fa, tua, _base_response(base, fa) * tua)))
     return out
 
 
@@ -169,7 +186,7 @@ def corrected_learning(base: Noncausal, cases: CaseResponses, ts_s: float, spec:
         iters, rounds = iters + int(sol.iterations), rounds + 1
         viol, added = 0.0, 0
         for i, ((_, _, (fa, tua, g0)), slack, m) in enumerate(zip(grids, slacks, margins)):
-            v = _violation(g0 + _response(x, fa, spec, ts_s) * tua, m, slack)
+            v = _violation(g0 + fir_response(x, spec.preview_samples, fa, ts_s) * tua, m, slack)
             viol = max(viol, float(v.max()) + min(slack, 0.0))
             pick = _worst_peaks(v, active[i], spec.add_per_round, spec.violation_tol)
             if pick.size:

@@ -22,9 +22,22 @@ fit error there must be tiny whatever its phase. The certificate accepts a star-
 stable case (:func:`largest_certified_scale`). If that largest scale is below
 ``alpha_min``, the frequencies where ``F`` fails are weighted up and ``F``
 refitted, ``rounds`` times at most; the round with the largest scale is
-kept. The sizes and tolerances are a :class:`FitSpec` (not ``[ilc]`` keys). The chosen ``alpha F`` is certified by
+kept.
+
+The scale is found on the grids' points and the perturbed cases' growth
+tolerance; the nominal plant's strict ``|1 - F T_u,0| <= 1`` (where ``|T_u,0|``
+is tiny a fit error of the wrong sign leaves it) and the points between the
+grids' (a lightly damped loop on the certificate's denser grid) are not. So
+the applied filter is ``alpha F + D`` with a short FIR correction ``D``
+(``correction_taps``, preview ``correction_preview_samples``) chosen by the
+cone program of :mod:`designer.synthesis.ilc.fit_correction`: the smallest
+change of the learning ``|D T_u|`` that holds every cone of eq. 4.9 on the
+design grids and, if given, the denser verification grids (cutting planes
+from the points where ``alpha F`` fails). The sizes and tolerances are a
+:class:`FitSpec` (not ``[ilc]`` keys). The result is certified by
 :func:`~designer.synthesis.ilc.certificate.convergence_certificate` on every
-case's own grid.
+case's own grid and on the verification grids, the nominal plant strictly
+(``rho <= 1 + NOMINAL_GUARD``).
 """
 
 from __future__ import annotations
@@ -33,11 +46,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from designer.errors import SpecError
+from designer.errors import InfeasibleDesignError, SolverError, SpecError
 from designer.lti.noncausal import Fir, Noncausal
 from designer.synthesis.ilc.bound import interpolate_cases
 from designer.synthesis.ilc.bound_solver import disc_optimum
-from designer.synthesis.ilc.certificate import BAND_GAIN, ConvergenceCertificate, convergence_certificate
+from designer.synthesis.ilc.certificate import BAND_GAIN, CaseResponses, ConvergenceCertificate, convergence_certificate
+from designer.synthesis.ilc.fit_correction import corrected_learning, fir_response
+from designer.synthesis.ilc.robust_fir import RobustFirSolution, RobustFirSpec
 from designer.synthesis.ilc.loops import IlcLoops
 from designer.synthesis.ilc.spec import IlcSpec
 
@@ -50,6 +65,13 @@ _BISECT_STEPS = 30
 _GAP_TOL = 1e-3
 #: Factor by which the weight grows at the frequencies failing in a refit round.
 _REWEIGHT = 10.0
+#: The nominal plant's strict eq. 4.9: ``|1 - F T_u,0| <= 1 + NOMINAL_GUARD`` (a rounding-level guard, far below
+#: the growth tolerance of the perturbed cases).
+NOMINAL_GUARD = 1e-9
+#: Tap energy weight of the correction (it only keeps the program strictly convex).
+_CORRECTION_TAP_WEIGHT = 1e-6
+#: The correction's first active set: the base's violated peaks only (a stride longer than any grid).
+_NO_STRIDE = 1 << 30
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -74,6 +96,18 @@ class FitSpec:
         Fits at most (the failing frequencies weighted up in each refit).
     alpha_min : float
         Refit while the largest certified scale is below this.
+    correction_taps : int
+        Taps of the correction ``D`` (0: none; clipped to ``F``'s support).
+    correction_preview_samples : int
+        Preview of ``D`` [samples] (at most ``preview_samples``).
+    correction_slack : float
+        Growth the correction allows on the perturbed cases, over the certificate's growth tolerance.
+    correction_margin_pad : float
+        The correction's margin over the certificate's (where the base learns).
+    correction_add_per_round : int
+        Worst violated peaks added per case and cutting-plane round.
+    correction_rounds : int
+        Most cutting-plane rounds (solves).
     """
 
     n_taps: int = 251
@@ -84,11 +118,21 @@ class FitSpec:
     zero_weight: float = 300.0
     rounds: int = 4
     alpha_min: float = 0.95
+    correction_taps: int = 61
+    correction_preview_samples: int = 30
+    correction_slack: float = 0.9
+    correction_margin_pad: float = 0.001
+    correction_add_per_round: int = 20
+    correction_rounds: int = 20
 
     def __post_init__(self):
         if not (self.n_taps >= 3 and 0 <= self.preview_samples < self.n_taps and self.grid_per_tap >= 2
                 and self.rounds >= 1 and 0 < self.alpha_min <= 1 and 0 < self.zero_contraction <= 1):
             raise SpecError(f"invalid FIR fit settings: {self}")
+        if not (self.correction_taps >= 0 and self.correction_preview_samples >= 0 and 0 <= self.correction_slack < 1
+                and self.correction_margin_pad >= 0 and self.correction_add_per_round >= 1
+                and self.correction_rounds >= 1):
+            raise SpecError(f"invalid correction settings of the FIR fit: {self}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -129,10 +173,16 @@ class FitDesign:
         Margin of the shrunk set whose optimum is fitted.
     certificate : ConvergenceCertificate
         Eq. 4.9 on every case's own grid.
+    verify_certificate : ConvergenceCertificate or None
+        Eq. 4.9 on the denser grids, if given.
+    correction : RobustFirSolution or None
+        The correction's cone program (``learning`` is ``alpha F + D``), if one was asked for and found.
+    correction_note : str
+        Why there is no correction, if one was asked for.
     rounds : tuple of FitRound
         Every fit tried, in order.
     cases_certified : int
-        Stable cases passing.
+        Stable cases passing on both grids (the nominal plant strictly: ``rho <= 1 + NOMINAL_GUARD``).
     cases_stable : int
         Stable cases.
     """
@@ -143,6 +193,9 @@ class FitDesign:
     fit_margin: float
     certificate: ConvergenceCertificate
     rounds: tuple[FitRound, ...]
+    verify_certificate: ConvergenceCertificate | None = None
+    correction: RobustFirSolution | None = None
+    correction_note: str = ""
     cases_certified: int
     cases_stable: int
 
@@ -168,24 +221,6 @@ def fir_matrix(f_hz: np.ndarray, n_taps: int, preview_samples: int, ts_s: float)
     """
     w = 2 * np.pi * np.asarray(f_hz, float) * ts_s
     return np.exp(-1j * np.outer(w, np.arange(n_taps) - preview_samples))
-
-
-def fir_response(taps: np.ndarray, preview_samples: int, f_hz: np.ndarray, ts_s: float) -> np.ndarray:
-    """``sum_k f_k e^{-j w (k - p)}`` on ``f_hz`` by Horner's rule in ``e^{-j w}`` (stable on the unit circle).
-
-    Parameters
-    ----------
-    taps : numpy.ndarray
-        ``f_k``.
-    preview_samples : int
-        Preview ``p``.
-    f_hz : numpy.ndarray
-        Frequencies [Hz].
-    ts_s : float
-        Sample time [s].
-    """
-    w = 2 * np.pi * np.asarray(f_hz, float) * ts_s
-    return np.polyval(np.asarray(taps, float)[::-1], np.exp(-1j * w)) * np.exp(1j * w * preview_samples)
 
 
 def fit_fir(f_hz: np.ndarray, target: np.ndarray, weight: np.ndarray, n_taps: int, preview_samples: int,
@@ -273,43 +308,30 @@ def _worst(ids: tuple[str, ...], f: np.ndarray, g: np.ndarray, margin: float, ep
     return ids[c], float(f[k])
 
 
-def robust_fit_design(spec: IlcSpec, loops: IlcLoops, fit: FitSpec | None = None) -> FitDesign:
-    """The fitted, scaled and certified learning filter of the module doc.
-
-    Parameters
-    ----------
-    spec : IlcSpec
-        The ``[ilc]`` table (margin and growth tolerance of eq. 4.9).
-    loops : IlcLoops
-        Nominal loop and plant cases (certificate grids).
-    fit : FitSpec, optional
-        Size and tolerances of the fit (default: :class:`FitSpec`'s).
-    """
-    fit = fit or FitSpec()
+def _fit_rounds(spec: IlcSpec, loops: IlcLoops, fit: FitSpec) -> tuple[float, np.ndarray, list[FitRound]]:
+    """The fit rounds of the module doc: ``(largest certified scale, taps, rounds)`` of the best round."""
     ts, n, p = loops.ts_s, fit.n_taps, fit.preview_samples
-    n_grid = fit.grid_per_tap * n
-    f = np.linspace(0.0, 0.5 / ts, n_grid)
+    f = np.linspace(0.0, 0.5 / ts, fit.grid_per_tap * n)
     ids, tu = interpolate_cases(loops.cases, f)
-    fit_margin = spec.convergence_margin + fit.margin_pad
-    x_opt = disc_optimum(tu, fit_margin, 0.0, gap_tol=_GAP_TOL).x
+    x_opt = disc_optimum(tu, spec.convergence_margin + fit.margin_pad, 0.0, gap_tol=_GAP_TOL).x
     weight = np.max(np.abs(tu), axis=1) ** 2
     # bands where even the optimum learns little: F held at 0 there, firmly (near g = 0 the certificate only
     # tolerates |1 - g| <= 1 + eps, which a fit error of any phase leaves unless it is tiny)
     held = np.abs(1 - x_opt) > fit.zero_contraction
     f_opt = np.where(held, 0.0, x_opt / tu[:, 0])
     weight = np.where(held, fit.zero_weight * weight.max(), weight)
-    stable = [(cid, pair) for cid, pair in loops.cases.items() if pair is not None]
+    stable = [pair for pair in loops.cases.values() if pair is not None]
     m, eps = spec.convergence_margin, spec.growth_tolerance
     # the cases' grids share many points: the FIR is evaluated once on their union
-    f_all, back = np.unique(np.concatenate([pf for _, (pf, _) in stable]), return_inverse=True)
-    cuts = np.cumsum([pf.size for _, (pf, _) in stable])[:-1]
+    f_all, back = np.unique(np.concatenate([pf for pf, _ in stable]), return_inverse=True)
+    cuts = np.cumsum([pf.size for pf, _ in stable])[:-1]
     best, rounds = None, []
     for _ in range(fit.rounds):
         taps = fit_fir(f, f_opt, weight, n, p, ts)
         resp = fir_matrix(f, n, p, ts) @ taps
         g_grid = resp[:, None] * tu
         on_cases = np.split(fir_response(taps, p, f_all, ts)[back], cuts)
-        gs = [g_grid, *(h * ptu for h, (_, (_, ptu)) in zip(on_cases, stable))]
+        gs = [g_grid, *(h * ptu for h, (_, ptu) in zip(on_cases, stable))]
         alpha = largest_certified_scale(gs, m, eps)
         resid = float(np.sqrt(np.sum(weight * np.abs(resp - f_opt) ** 2) / np.sum(weight * np.abs(f_opt) ** 2)))
         wc, wf = _worst(ids, f, g_grid, m, eps)
@@ -320,10 +342,68 @@ def robust_fit_design(spec: IlcSpec, loops: IlcLoops, fit: FitSpec | None = None
             break
         bad = ~np.all(accepted(g_grid, m, eps), axis=1)
         weight = np.where(np.convolve(bad, np.ones(5), mode="same") > 0, weight * _REWEIGHT, weight)
-    alpha, taps = best
-    learning = Noncausal(Fir(alpha * taps, ts), p, name="fitted FIR L")
-    cert = convergence_certificate(lambda x: np.ones_like(np.asarray(x, float)), learning.freqresp, loops.cases,
-                                   m, eps)
-    return FitDesign(learning=learning, alpha=alpha, n_grid=n_grid, fit_margin=fit_margin, certificate=cert,
-                     rounds=tuple(rounds), cases_certified=sum(1 for cid, _ in stable if cert.case_passed(cid)),
+    return best[0], best[1], rounds
+
+
+def _correction_spec(spec: IlcSpec, fit: FitSpec) -> RobustFirSpec:
+    """The correction's program; ``D`` clipped to ``F``'s support (a short fit gets a correction as long as itself)."""
+    preview = min(fit.correction_preview_samples, fit.preview_samples)
+    n_taps = min(fit.correction_taps - (fit.correction_preview_samples - preview),
+                 preview + fit.n_taps - fit.preview_samples)
+    return RobustFirSpec(n_taps=n_taps, preview_samples=preview,
+                         margin=spec.convergence_margin + fit.correction_margin_pad,
+                         slack=fit.correction_slack * spec.growth_tolerance, tap_weight=_CORRECTION_TAP_WEIGHT,
+                         initial_stride=_NO_STRIDE, add_per_round=fit.correction_add_per_round,
+                         max_rounds=fit.correction_rounds, f_min_hz=0.0)
+
+
+def _certificate(learning: Noncausal, cases: CaseResponses, spec: IlcSpec) -> ConvergenceCertificate:
+    """Eq. 4.9 of ``F`` with ``Q_ILC = 1`` on ``cases`` (``F`` by Horner's rule: a long FIR on dense grids)."""
+    taps, p, ts = learning.causal.taps, learning.preview_samples, learning.causal.ts_s
+    return convergence_certificate(lambda x: np.ones_like(np.asarray(x, float)),
+                                   lambda x: fir_response(taps, p, x, ts), cases, spec.convergence_margin,
+                                   spec.growth_tolerance)
+
+
+def _passed(cert: ConvergenceCertificate, cid: str, nominal: bool) -> bool:
+    """Eq. 4.9 for one case; the nominal plant strictly (``rho <= 1 + NOMINAL_GUARD``)."""
+    return cert.case_passed(cid) and (not nominal or cert.rho_max[cid] <= 1 + NOMINAL_GUARD)
+
+
+def robust_fit_design(spec: IlcSpec, loops: IlcLoops, fit: FitSpec | None = None, *,
+                      verify: CaseResponses | None = None) -> FitDesign:
+    """The fitted, scaled, corrected and certified learning filter of the module doc.
+
+    Parameters
+    ----------
+    spec : IlcSpec
+        The ``[ilc]`` table (margin and growth tolerance of eq. 4.9).
+    loops : IlcLoops
+        Nominal loop and plant cases (certificate grids).
+    fit : FitSpec, optional
+        Size and tolerances of the fit (default: :class:`FitSpec`'s).
+    verify : Mapping, optional
+        ``{case_id: (f_hz, T_u response)}`` of the same cases on the certificate's denser grids: the correction
+        holds eq. 4.9 there too, and the design is certified there as well.
+    """
+    fit = fit or FitSpec()
+    ts = loops.ts_s
+    alpha, taps, rounds = _fit_rounds(spec, loops, fit)
+    learning = Noncausal(Fir(alpha * taps, ts), fit.preview_samples, name="fitted FIR L")
+    correction, note = None, ""
+    if fit.correction_taps:
+        try:
+            correction = corrected_learning(learning, loops.cases, ts, _correction_spec(spec, fit), verify=verify)
+            learning = correction.learning
+        except (InfeasibleDesignError, SolverError) as exc:
+            note = f"no correction of {fit.correction_taps} taps: {exc}"
+    cert = _certificate(learning, loops.cases, spec)
+    vcert = None if verify is None else _certificate(learning, verify, spec)
+    nid = loops.nominal_id
+    stable = [cid for cid, pair in loops.cases.items() if pair is not None]
+    ok = [cid for cid in stable if _passed(cert, cid, cid == nid)
+          and (vcert is None or vcert.rho_max.get(cid) is None or _passed(vcert, cid, cid == nid))]
+    return FitDesign(learning=learning, alpha=alpha, n_grid=fit.grid_per_tap * fit.n_taps,
+                     fit_margin=spec.convergence_margin + fit.margin_pad, certificate=cert, verify_certificate=vcert,
+                     correction=correction, correction_note=note, rounds=tuple(rounds), cases_certified=len(ok),
                      cases_stable=len(stable))
