@@ -35,8 +35,8 @@ NAME = "ilc"
 TITLE = "Iterative learning control for multiple spirals"
 REQUIRES: tuple[str, ...] = ("plant", "dob", "trajectory", "disturbances", "spiral")
 
-#: Learning models of the learning-filter table's nominal-plant designs (with ``robust_fit`` deployed, the
-#: cone program's ``robust_fir`` design over the plant cases too).
+#: Learning models of the learning-filter table's nominal-plant designs (with ``robust_fit`` deployed and
+#: ``[ilc] compare_robust_fir``, the cone program's ``robust_fir`` design over the plant cases too).
 ALTERNATIVE_MODELS = ("full", "nominal")
 
 _LEARNING_RECORD = {
@@ -134,7 +134,8 @@ def run(ctx: RunContext) -> StageOutput:
     loops = ilc_loops(pss, ctrl.ss(), [(cid, d.ss) for cid, d in case_models],
                       feedforward_zpet=sp.zpet_shaped.zpet)
     ctx.progress.step(f"ILC design ({spec.learning_model} learning model, Q_ILC, convergence certificate)")
-    alternatives = ALTERNATIVE_MODELS + (("robust_fir",) if spec.learning_model == "robust_fit" else ())
+    alternatives = ALTERNATIVE_MODELS + (("robust_fir",) if spec.learning_model == "robust_fit"
+                                         and spec.compare_robust_fir else ())
     # the fitted filter's correction holds eq. 4.9 on the certificate's denser grid too
     verify = (verification_cases(ctrl.ss(), [(cid, d.ss) for cid, d in case_models])
               if spec.learning_model == "robust_fit" else None)

@@ -15,7 +15,7 @@ import scipy.signal as sig
 from designer.report.blocks import Certificate, Table, Text
 from designer.report.figures import figure, to_block
 from designer.report.sections.ilc_bound import (bound_figure, bound_note, bound_summary, bound_table, bound_text,
-                                                 fit_summary, fit_text, tradeoff_table)
+                                                 fit_certificate, fit_summary, fit_text, tradeoff_table)
 from designer.report.sections.ilc_figures import q_figure
 from designer.simulation.ilc_study import IlcStudy
 from designer.simulation.trial_run import TrialRun
@@ -416,6 +416,8 @@ def _deployed_study_certificates(r: IlcReport) -> list[Certificate]:
                                f"{sol.max_violation:.1e}", "Solved or AlmostSolved, gap and violation <= 1e-6",
                                fir.note, role="deployed"))
         out.append(_lifted_certificate(r))
+    if r.design.deployed.fit is not None:
+        out += [fit_certificate(r.design.deployed.fit, r.loops.nominal_id), _lifted_certificate(r)]
     if not r.study.cases:
         return out
     others = {c: v for c, v in red.items() if c != nid}

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from designer.report.blocks import Figure, Table
+from designer.report.blocks import Certificate, Figure, Table
 from designer.report.figures import decimate, figure, to_block
 from designer.synthesis.ilc.bound import COLLAPSE_CONTRACTION, LearningBound
 from designer.synthesis.ilc.design import IlcFilters
@@ -59,7 +59,42 @@ def fit_text(fit: FitDesign) -> str:
             f"to the learning bound's optimal F over every stable case for margin {fit.fit_margin:g} without "
             f"growth slack, weight max_i |T_u,i|^2; Q_ILC = 1. Scaled by {fit.alpha:.4g}, the largest scale "
             f"certified on every stable case, after {len(fit.rounds)} fit round(s) (relative weighted fit error "
-            f"{last.residual:.3f}{where}); certified on {fit.cases_certified}/{fit.cases_stable} stable cases")
+            f"{last.residual:.3f}{where}){_correction_text(fit)}; certified on {fit.cases_certified}/"
+            f"{fit.cases_stable} stable cases")
+
+
+def _correction_text(fit: FitDesign) -> str:
+    c = fit.correction
+    if c is None:
+        return f"; {fit.correction_note}" if fit.correction_note else ""
+    grids = "design and 10x denser grids" if fit.verify_certificate is not None else "design grids"
+    return (f"; plus a correction of {fit.correction_taps} taps (preview {fit.correction_preview_samples}) chosen by "
+            f"a cone program "
+            f"(Clarabel {c.status}, {c.rounds} cutting-plane rounds, {c.n_active} cones, duality gap "
+            f"{c.duality_gap:.1e}) that changes the learning least while holding eq. 4.9 on the {grids}, the nominal "
+            f"plant strictly (binding: {c.binding_case} near {c.binding_f_hz:.0f} Hz)")
+
+
+def fit_certificate(fit: FitDesign, nominal_id: str) -> Certificate:
+    """The fitted filter's correction solved, and eq. 4.9 on the denser grid (the nominal plant strictly).
+
+    Parameters
+    ----------
+    fit : FitDesign
+        The fitted design.
+    nominal_id : str
+        The nominal plant's case id.
+    """
+    c, v = fit.correction, fit.verify_certificate
+    solved = c is not None and c.status in ("Solved", "AlmostSolved") and c.duality_gap <= 1e-6
+    dense = "" if v is None else (f"; 10x grid: nominal max rho {v.rho_max[nominal_id]:.9f}, smallest margin "
+                                  f"{v.margin:.3f}")
+    found = "no correction" if c is None else f"{c.status}, duality gap {c.duality_gap:.1e}"
+    return Certificate("fitted FIR learning filter: correction solved (Clarabel), eq. 4.9 on the design and 10x "
+                       "grids, every stable case", solved and fit.all_certified and v is not None,
+                       f"{found}; {fit.cases_certified}/{fit.cases_stable} cases{dense}",
+                       "Solved, gap <= 1e-6, all cases (nominal rho <= 1 + 1e-9)", fit.correction_note,
+                       role="deployed")
 
 
 def fit_summary(dep: IlcFilters) -> dict:
@@ -76,8 +111,20 @@ def fit_summary(dep: IlcFilters) -> dict:
             "cases_certified": fit.cases_certified, "cases_stable": fit.cases_stable,
             "rounds": [{"alpha": x.alpha, "residual": x.residual, "worst_case": x.worst_case,
                         "worst_f_hz": x.worst_f_hz} for x in fit.rounds],
+            **_correction_summary(fit),
             "lifted_norm": dict(dep.case_lifted_norm), "lifted_norm_interior": dict(dep.case_lifted_interior_norm),
             "lifted_trim_samples": dep.lifted_trim_samples, "lifted_end_share": dep.lifted_end_share}
+
+
+def _correction_summary(fit: FitDesign) -> dict:
+    c, v = fit.correction, fit.verify_certificate
+    out = {"verify_grid_points": v.n_freq if v is not None else 0,
+           "verify_margin": v.margin if v is not None else None}
+    if c is None:
+        return {**out, "correction": None, "correction_note": fit.correction_note}
+    return {**out, "correction": {"status": c.status, "duality_gap": c.duality_gap, "rounds": c.rounds,
+                                  "cones": c.n_active, "iterations": c.iterations, "max_violation": c.max_violation,
+                                  "binding_case": c.binding_case, "binding_f_hz": c.binding_f_hz}}
 
 
 def bound_text(b: LearningBound, nominal_id: str) -> str:

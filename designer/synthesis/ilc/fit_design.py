@@ -179,6 +179,10 @@ class FitDesign:
         The correction's cone program (``learning`` is ``alpha F + D``), if one was asked for and found.
     correction_note : str
         Why there is no correction, if one was asked for.
+    correction_taps : int
+        Taps of ``D`` (0: none asked for).
+    correction_preview_samples : int
+        Preview of ``D`` [samples].
     rounds : tuple of FitRound
         Every fit tried, in order.
     cases_certified : int
@@ -196,6 +200,8 @@ class FitDesign:
     verify_certificate: ConvergenceCertificate | None = None
     correction: RobustFirSolution | None = None
     correction_note: str = ""
+    correction_taps: int = 0
+    correction_preview_samples: int = 0
     cases_certified: int
     cases_stable: int
 
@@ -390,10 +396,10 @@ def robust_fit_design(spec: IlcSpec, loops: IlcLoops, fit: FitSpec | None = None
     ts = loops.ts_s
     alpha, taps, rounds = _fit_rounds(spec, loops, fit)
     learning = Noncausal(Fir(alpha * taps, ts), fit.preview_samples, name="fitted FIR L")
-    correction, note = None, ""
+    correction, note, cspec = None, "", _correction_spec(spec, fit)
     if fit.correction_taps:
         try:
-            correction = corrected_learning(learning, loops.cases, ts, _correction_spec(spec, fit), verify=verify)
+            correction = corrected_learning(learning, loops.cases, ts, cspec, verify=verify)
             learning = correction.learning
         except (InfeasibleDesignError, SolverError) as exc:
             note = f"no correction of {fit.correction_taps} taps: {exc}"
@@ -405,5 +411,7 @@ def robust_fit_design(spec: IlcSpec, loops: IlcLoops, fit: FitSpec | None = None
           and (vcert is None or vcert.rho_max.get(cid) is None or _passed(vcert, cid, cid == nid))]
     return FitDesign(learning=learning, alpha=alpha, n_grid=fit.grid_per_tap * fit.n_taps,
                      fit_margin=spec.convergence_margin + fit.margin_pad, certificate=cert, verify_certificate=vcert,
-                     correction=correction, correction_note=note, rounds=tuple(rounds), cases_certified=len(ok),
+                     correction=correction, correction_note=note,
+                     correction_taps=cspec.n_taps if fit.correction_taps else 0,
+                     correction_preview_samples=cspec.preview_samples, rounds=tuple(rounds), cases_certified=len(ok),
                      cases_stable=len(stable))

@@ -57,6 +57,9 @@ class IlcSpec:
                  "Q_ILC candidate meeting it (and certified) is deployed", gt=0.0, max=1.0)
     fir_robust_weight: float = param(1.0, doc="weight of the perturbed cases' contraction in the objective",
                                      min=0.0, max=1e3)
+    compare_robust_fir: bool = param(
+        False, doc="with 'robust_fit' deployed, also design 'robust_fir' (the fir_* keys) over the plant cases for "
+                   "the learning-filter table (its cone program's time)")
 
     def __post_init__(self):
         check_params(self)
