@@ -49,7 +49,8 @@ def _cone_excess(learning, cases, spec):
         g0 = _base().freqresp(f) * tu
         m = np.where(np.abs(g0) >= 0.025, spec.margin, 1e-3)
         g = learning.freqresp(f) * tu
-        out[cid] = float(np.max(np.abs(1 - g) + m * np.abs(g) - 1 - (0.0 if i == 0 else spec.slack)))
+        slack = np.where(m >= spec.margin, 0.0, 0.0 if i == 0 else spec.slack)
+        out[cid] = float(np.max(np.abs(1 - g) + m * np.abs(g) - 1 - slack))
     return out
 
 
@@ -91,6 +92,7 @@ def _cvxpy_correction(cases, spec):
         m = np.where(np.abs(g0) >= 0.025, spec.margin, 1e-3)
         gr, gi = g0.real + rows.real @ d, g0.imag + rows.imag @ d
         slack = -spec.violation_tol if i == 0 else spec.slack
+        slack = np.where(m >= spec.margin, min(slack, 0.0), slack)  # no growth slack where the margin is asked
         one_minus = cp.norm(cp.vstack([1 - gr, -gi]), axis=0)
         mag = cp.norm(cp.vstack([gr, gi]), axis=0)
         cons.append(one_minus + cp.multiply(m, mag) <= 1 + slack)
@@ -103,8 +105,10 @@ def _cvxpy_correction(cases, spec):
 
 
 def test_correction_matches_an_independent_cvxpy_program():
+    # the base learns at every point of this case (|F0 T_u| >= BAND_GAIN / 2): the margins are fixed from the start
     cases = _cases(300)
     spec = _spec()
+    assert all(np.min(np.abs(_base().freqresp(f) * tu)) >= 0.025 for f, tu in cases.values())
     sol = corrected_learning(_base(), cases, TS, spec)
     d_ref, obj_ref = _cvxpy_correction(cases, spec)
     d = np.asarray(sol.learning.causal.taps) - np.asarray(_base().causal.taps)

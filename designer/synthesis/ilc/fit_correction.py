@@ -10,7 +10,13 @@ filter is ``F = F0 + D`` with a short noncausal FIR
 affine in the taps ``d_k`` with the offset ``F0 T_u,i``, so every cone of
 :mod:`designer.synthesis.ilc.robust_fir` holds with that offset (the nominal
 plant strictly, ``|1 - g| <= 1`` with the exchange's hair of margin; the
-perturbed cases with the growth slack; the margin cone everywhere).
+perturbed cases with the growth slack). The margin cone carries the
+certificate's margin where the filter learns (``|g| >= BAND_GAIN / 2``) and a
+token margin elsewhere, where eq. 4.9 asks ``|1 - g| <= 1 + eps`` only (the
+exact condition is not convex); a point that ``D`` moves into the learning
+band gets the full margin from the next round on. Where the margin is the
+certificate's, the cone is ``|1 - g| + m |g| <= 1`` without growth slack
+(the normalised margin itself); the slack is allowed elsewhere only.
 
 The constraints are taken on each stable case's design grid and, if given,
 its verification grid (the certificate's denser grid), by cutting planes:
@@ -96,12 +102,18 @@ _TOKEN_MARGIN = 1e-3
 
 
 def _margins(g0: np.ndarray, spec: RobustFirSpec) -> np.ndarray:
-    """The certificate's margin where the base learns (``|F0 T_u| >= BAND_GAIN / 2``: room for ``D``), a token
+    """The certificate's margin where the filter learns (``|g| >= BAND_GAIN / 2``: room for ``D``), a token
     margin elsewhere, where eq. 4.9 asks ``|1 - g| <= 1 + eps`` only."""
     return np.where(np.abs(g0) >= 0.5 * BAND_GAIN, spec.margin, _TOKEN_MARGIN)
 
 
-def _violation(g: np.ndarray, margin: np.ndarray, slack: float) -> np.ndarray:
+def _slacks(margin: np.ndarray, slack: float, spec: RobustFirSpec) -> np.ndarray:
+    """The growth slack per point: none where the margin is the certificate's (there ``|1 - g| + m |g| <= 1`` is the
+    certificate's normalised margin itself), ``slack`` elsewhere."""
+    return np.where(margin >= spec.margin, min(slack, 0.0), slack)
+
+
+def _violation(g: np.ndarray, margin: np.ndarray, slack: np.ndarray) -> np.ndarray:
     return np.abs(1 - g) + margin * np.abs(g) - (1 + slack)
 
 
@@ -120,6 +132,18 @@ def _objective(design: list[tuple[np.ndarray, np.ndarray, np.ndarray]], spec: Ro
         const += w * float(np.sum(np.abs(r) ** 2))
     p += 2 * spec.tap_weight * np.eye(spec.n_taps)
     return p, c, const
+
+
+def _active_cases(grids: list[tuple], slacks: list[float], margins: list[np.ndarray], active: list[np.ndarray],
+                  spec: RobustFirSpec, ts_s: float) -> list[_Case]:
+    """The cone program's cases on the active points only (rows, offset ``F0 T_u``, margins and slacks)."""
+    out = []
+    for (cid, _, (fa, tua, g0)), slack, m, idx in zip(grids, slacks, margins, active):
+        rows = _rows(fa[idx], tua[idx], spec, ts_s)
+        out.append(_Case(case_id=cid, slack=_slacks(m[idx], slack, spec), f_hz=fa[idx], q=np.ones(idx.size),
+                         rows=rows, rows_ri=np.ascontiguousarray(np.stack([rows.real, rows.imag])), offset=g0[idx],
+                         margin=m[idx]))
+    return out
 
 
 def _grids(cases: CaseResponses, verify: CaseResponses | None, base: Noncausal) -> list[tuple]:
@@ -172,21 +196,24 @@ def corrected_learning(base: Noncausal, cases: CaseResponses, ts_s: float, spec:
     margins = [_margins(g0, spec) for _, _, (_, _, g0) in grids]
     active = []
     for (_, _, (fa, _, g0)), slack, m in zip(grids, slacks, margins):
-        first = _worst_peaks(_violation(g0, m, slack), np.zeros(0, int), spec.add_per_round, spec.violation_tol)
+        first = _worst_peaks(_violation(g0, m, _slacks(m, slack, spec)), np.zeros(0, int), spec.add_per_round,
+                             spec.violation_tol)
         active.append(np.union1d(np.arange(0, fa.size, spec.initial_stride), first))
     t0, iters, rounds, x = time.perf_counter(), 0, 0, np.zeros(spec.n_taps)
     while True:
-        data = [_Case(case_id=cid, slack=slack, f_hz=fa[idx], q=np.ones(idx.size), rows=(r := _rows(fa[idx], tua[idx],
-                      spec, ts_s)), rows_ri=np.ascontiguousarray(np.stack([r.real, r.imag])), offset=g0[idx],
-                      margin=m[idx])
-                for (cid, _, (fa, tua, g0)), slack, m, idx in zip(grids, slacks, margins, active)]
+        data = _active_cases(grids, slacks, margins, active, spec, ts_s)
         used = list(active)
         sol, status, n_cones = _solve(data, [np.arange(idx.size) for idx in used], spec, obj)
         x = np.asarray(sol.x)[:spec.n_taps]
         iters, rounds = iters + int(sol.iterations), rounds + 1
         viol, added = 0.0, 0
-        for i, ((_, _, (fa, tua, g0)), slack, m) in enumerate(zip(grids, slacks, margins)):
-            v = _violation(g0 + fir_response(x, spec.preview_samples, fa, ts_s) * tua, m, slack)
+        for i, ((_, _, (fa, tua, g0)), slack) in enumerate(zip(grids, slacks)):
+            g = g0 + fir_response(x, spec.preview_samples, fa, ts_s) * tua
+            # where D moved a point into the learning band, its margin becomes the certificate's (for good)
+            raised = np.maximum(margins[i], _margins(g, spec))
+            added += int(np.count_nonzero(raised[active[i]] > margins[i][active[i]]))  # an active cone tightened
+            margins[i] = raised
+            v = _violation(g, raised, _slacks(raised, slack, spec))
             viol = max(viol, float(v.max()) + min(slack, 0.0))
             pick = _worst_peaks(v, active[i], spec.add_per_round, spec.violation_tol)
             if pick.size:

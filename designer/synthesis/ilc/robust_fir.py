@@ -212,10 +212,10 @@ def spectral_weight(error_tp: np.ndarray, ts_s: float, *, smooth_hz: float = 100
 
 @dataclass(frozen=True, kw_only=True)
 class _Case:
-    """Design rows of one case: ``g = C l`` is ``Q L T_u`` on the grid; growth ``slack`` allowed."""
+    """Design rows of one case: ``g = C l`` is ``Q L T_u`` on the grid; growth ``slack`` allowed (or one per point)."""
 
     case_id: str
-    slack: float
+    slack: float | np.ndarray
     f_hz: np.ndarray
     q: np.ndarray
     rows: np.ndarray
@@ -264,7 +264,8 @@ def _cone_rows(c: _Case, idx: np.ndarray, spec: RobustFirSpec, nx: int,
     hom = q < _Q_HOMOGENEOUS
     z = g / q[:, None]
     mp = _point_margin(q, spec) if c.margin is None else c.margin[idx]
-    b[r0] = np.where(hom, 0.0, 1 + c.slack)
+    slack = c.slack if np.ndim(c.slack) == 0 else np.asarray(c.slack)[idx]
+    b[r0] = np.where(hom, 0.0, 1 + slack)
     a[r0[hom]] = -z[hom].real / spec.margin
     a[r0 + 1] = np.where(hom[:, None], -z.real, g.real)
     b[r0 + 1] = np.where(hom, 0.0, 1.0)
