@@ -9,7 +9,7 @@ report section :mod:`designer.report.sections.ilc`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -23,7 +23,7 @@ from designer.report.sections import ilc as section
 from designer.simulation.engine import LoopSimulator
 from designer.simulation.ilc_study import IlcStudy, ilc_study, study_trials
 from designer.simulation.trials import TrialSetup
-from designer.synthesis.ilc.bound import LearningBound, learning_bound
+from designer.synthesis.ilc.bound import LearningBound, learning_bound, margin_tradeoff
 from designer.synthesis.ilc.certificate import CaseResponses, ConvergenceCertificate
 from designer.synthesis.ilc.design import IlcDesign, IlcFilters, design_ilc
 from designer.synthesis.ilc.loops import IlcLoops, ilc_loops
@@ -116,9 +116,13 @@ def _bound(spec: IlcSpec, loops: IlcLoops, design: IlcDesign, study: IlcStudy) -
     def deployed_fn(f_hz: np.ndarray) -> np.ndarray:
         return dep.q_response(f_hz) * dep.learning.freqresp(f_hz)
 
-    return learning_bound(loops.cases, errors, loops.ts_s, margin=spec.convergence_margin,
-                          growth_tolerance=spec.growth_tolerance, trials=min(4, spec.trials - 1),
-                          deployed_fn=deployed_fn)
+    trials = min(4, spec.trials - 1)
+    bound = learning_bound(loops.cases, errors, loops.ts_s, margin=spec.convergence_margin,
+                           growth_tolerance=spec.growth_tolerance, trials=trials, deployed_fn=deployed_fn)
+    if not spec.bound_margins:
+        return bound
+    return replace(bound, tradeoff=margin_tradeoff(loops.cases, errors, loops.ts_s, margins=spec.bound_margins,
+                                                   growth_tolerance=spec.growth_tolerance, trials=trials))
 
 
 def run(ctx: RunContext) -> StageOutput:

@@ -14,7 +14,7 @@ import scipy.signal as sig
 
 from designer.report.blocks import Certificate, Table, Text
 from designer.report.figures import figure, to_block
-from designer.report.sections.ilc_bound import (bound_figure, bound_note, bound_summary, bound_table, bound_text,
+from designer.report.sections.ilc_bound import (bound_figure, bound_note, bound_summary, bound_tables, bound_text,
                                                  fit_certificate, fit_summary, fit_text, tradeoff_table)
 from designer.report.sections.ilc_figures import q_figure
 from designer.simulation.ilc_study import IlcStudy
@@ -335,7 +335,7 @@ def blocks(r: IlcReport) -> tuple:
     """
     fir = (tradeoff_table(r.design.deployed.fir),) if r.design.deployed.fir is not None else ()
     b = r.bound
-    bound = () if b is None else (Text(bound_text(b, r.loops.nominal_id)), bound_table(b), bound_figure(b))
+    bound = () if b is None else (Text(bound_text(b, r.loops.nominal_id)), *bound_tables(b), bound_figure(b))
     return (Text(_design_text(r)), Text(_deterministic_text(r)), q_figure(r.design.deployed, r.loops, r.spec),
             _deterministic_figure(r), _noisy_figure(r), _alternatives_table(r), *fir, *bound, _case_table(r))
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from designer.report.blocks import Certificate, Figure, Table
 from designer.report.figures import decimate, figure, to_block
-from designer.synthesis.ilc.bound import COLLAPSE_CONTRACTION, LearningBound
+from designer.synthesis.ilc.bound import COLLAPSE_CONTRACTION, LearningBound, MarginPoint
 from designer.synthesis.ilc.design import IlcFilters
 from designer.synthesis.ilc.fir_design import RobustFirDesign
 from designer.synthesis.ilc.fit_design import FitDesign
@@ -200,6 +200,30 @@ def bound_table(b: LearningBound) -> Table:
                  "can have, against the deployed design's, per band")
 
 
+def bound_tables(b: LearningBound) -> tuple[Table, ...]:
+    """:func:`bound_table`, and the trade-off against the certificate's margin if the bound holds one.
+
+    Parameters
+    ----------
+    b : LearningBound
+        The bound.
+    """
+    if not b.tradeoff:
+        return (bound_table(b),)
+    points = sorted([*b.tradeoff, MarginPoint(
+        margin=b.margin, reduction_nominal=b.reduction_nominal, reduction_min_case=b.reduction_min_case,
+        reduction_nominal_trial=b.reduction_nominal_trial, reduction_min_case_trial=b.reduction_min_case_trial,
+        binding_case=b.binding_case, binding_f_hz=b.binding_f_hz)], key=lambda x: x.margin)
+    rows = tuple((f"{p.margin:g}" + (" (deployed)" if p.margin == b.margin else ""), f"{p.reduction_nominal:.1%}",
+                  f"{p.reduction_min_case:.1%}", f"{p.reduction_nominal_trial:.1%}", f"{p.reduction_min_case_trial:.1%}",
+                  f"{p.binding_case} near {p.binding_f_hz:.0f} Hz") for p in points)
+    return bound_table(b), Table(
+        ("margin m", "best nominal reduction (circular)", "best min over cases (circular)",
+         "optimal F on the finite trial, nominal", "finite trial, min over cases", "binding"), rows,
+        f"Learning bound against the certificate's margin (growth tolerance and {b.trials} trials as deployed): "
+        "the speed of learning the robustness costs")
+
+
 def bound_figure(b: LearningBound) -> Figure:
     """The ideal and the deployed nominal contraction against frequency.
 
@@ -264,4 +288,8 @@ def bound_summary(b: LearningBound) -> dict:
             "reduction_after_4_trial": dict(b.reduction_case_trial), "peak_sample_trial": b.peak_sample_trial,
             "deployed_reduction_model": b.deployed_reduction_model,
             "deployed_reduction_trial": b.deployed_reduction_trial, "max_gap": b.max_gap, "margin": b.margin,
-            "slack": b.slack, "trials": b.trials, "collapse_bands_hz": [list(x) for x in b.collapse_bands_hz]}
+            "slack": b.slack, "trials": b.trials, "collapse_bands_hz": [list(x) for x in b.collapse_bands_hz],
+            "tradeoff": [{"margin": p.margin, "reduction_nominal": p.reduction_nominal,
+                          "reduction_min_case": p.reduction_min_case, "reduction_nominal_trial": p.reduction_nominal_trial,
+                          "reduction_min_case_trial": p.reduction_min_case_trial, "binding_case": p.binding_case,
+                          "binding_f_hz": p.binding_f_hz} for p in b.tradeoff]}

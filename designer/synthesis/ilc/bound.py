@@ -43,8 +43,8 @@ from designer.lti._common import frozen_array
 from designer.synthesis.ilc.bound_solver import disc_optimum
 from designer.synthesis.ilc.certificate import BAND_GAIN, CaseResponses
 
-__all__ = ["LearningBound", "interpolate_cases", "ideal_error", "trial_error", "learning_bound", "certificate_slack",
-           "COLLAPSE_CONTRACTION"]
+__all__ = ["LearningBound", "MarginPoint", "interpolate_cases", "ideal_error", "trial_error", "learning_bound",
+           "margin_tradeoff", "certificate_slack", "COLLAPSE_CONTRACTION"]
 
 #: Ideal contraction from which the feasible set counts as collapsed to ``F = 0`` (nothing learnt).
 COLLAPSE_CONTRACTION = 0.99
@@ -112,6 +112,37 @@ def ideal_error(error_tp: np.ndarray, factor: np.ndarray, trials: int) -> np.nda
 
 
 @dataclass(frozen=True, kw_only=True)
+class MarginPoint:
+    """The bound's reductions for one margin ``m`` of the certificate (the trade-off against the robustness).
+
+    Parameters
+    ----------
+    margin : float
+        Normalised margin ``m``.
+    reduction_nominal : float
+        Best nominal reduction after the trials (circular model).
+    reduction_min_case : float
+        Smallest best reduction over the cases (circular model).
+    reduction_nominal_trial : float
+        The optimal ``F``'s nominal reduction on the finite trial.
+    reduction_min_case_trial : float
+        Its smallest over the cases.
+    binding_case : str
+        Case bounding the set at the binding frequency.
+    binding_f_hz : float
+        Binding frequency [Hz].
+    """
+
+    margin: float
+    reduction_nominal: float
+    reduction_min_case: float
+    reduction_nominal_trial: float
+    reduction_min_case_trial: float
+    binding_case: str
+    binding_f_hz: float
+
+
+@dataclass(frozen=True, kw_only=True)
 class LearningBound:
     """The best reduction any certified LTI learning reaches, against the deployed one (module doc).
 
@@ -157,6 +188,8 @@ class LearningBound:
         Cases that bound ``K`` there (by how many collapsed bins they bound, most first).
     max_gap : float
         Largest optimality gap of the per-frequency optimum (:class:`DiscOptimum`).
+    tradeoff : tuple of MarginPoint
+        The same bound for other margins (:func:`margin_tradeoff`), if asked for.
     """
 
     f_hz: np.ndarray
@@ -178,6 +211,7 @@ class LearningBound:
     collapse_bands_hz: tuple[tuple[float, float], ...] = ()
     collapse_cases: tuple[str, ...] = ()
     max_gap: float = 0.0
+    tradeoff: tuple[MarginPoint, ...] = ()
 
     def __post_init__(self):
         object.__setattr__(self, "f_hz", frozen_array(self.f_hz, name="f_hz"))
@@ -316,3 +350,32 @@ def learning_bound(cases: CaseResponses, first_error_tp: Mapping[str, np.ndarray
         binding_case=ids[act[jb]] if act[jb] >= 0 else "", binding_f_hz=float(f[jb]), peak_sample=k,
         collapse_bands_hz=_bands(f, collapsed), max_gap=float(np.max(opt2.gap, initial=0.0)),
         collapse_cases=tuple(ids[i] for i in np.argsort(-counts, kind="stable") if counts[i] > 0))
+
+
+def margin_tradeoff(cases: CaseResponses, first_error_tp: Mapping[str, np.ndarray], ts_s: float, *,
+                    margins: tuple[float, ...], growth_tolerance: float, trials: int = 4) -> tuple[MarginPoint, ...]:
+    """:func:`learning_bound` for each of ``margins``: how much speed of learning the robustness margin costs.
+
+    Parameters
+    ----------
+    cases : Mapping
+        ``{case_id: (f_hz, T_u response)}``, the nominal plant first (``None``: unstable, skipped).
+    first_error_tp : Mapping
+        ``{case_id: first trial's error [TP]}`` (the nominal plant's at least).
+    ts_s : float
+        Sample time [s].
+    margins : tuple of float
+        Normalised margins ``m``.
+    growth_tolerance : float
+        ``eps`` of the certificate.
+    trials : int
+        Learning steps.
+    """
+    out = []
+    for m in margins:
+        b = learning_bound(cases, first_error_tp, ts_s, margin=m, growth_tolerance=growth_tolerance, trials=trials)
+        out.append(MarginPoint(margin=float(m), reduction_nominal=b.reduction_nominal,
+                               reduction_min_case=b.reduction_min_case, reduction_nominal_trial=b.reduction_nominal_trial,
+                               reduction_min_case_trial=b.reduction_min_case_trial, binding_case=b.binding_case,
+                               binding_f_hz=b.binding_f_hz))
+    return tuple(out)

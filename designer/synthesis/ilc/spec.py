@@ -57,6 +57,10 @@ class IlcSpec:
                  "Q_ILC candidate meeting it (and certified) is deployed", gt=0.0, max=1.0)
     fir_robust_weight: float = param(1.0, doc="weight of the perturbed cases' contraction in the objective",
                                      min=0.0, max=1e3)
+    bound_margins: tuple[float, ...] = param(
+        (), doc="other certificate margins m for which the learning bound is also computed (the trade-off of "
+                "speed of learning against robustness in the bound's table; each costs one bound)",
+        min=0.0, lt=1.0, max_len=8)
     compare_robust_fir: bool = param(
         False, doc="with 'robust_fit' deployed, also design 'robust_fir' (the fir_* keys) over the plant cases for "
                    "the learning-filter table (its cone program's time)")
