@@ -46,8 +46,9 @@ _LEARNING_RECORD = {
     "robust_fir": "learning filter L = FIR chosen with Q_ILC by a second-order cone program over every stable plant "
                   "case (eq. 4.9; finite preview, runs in the header)",
     "robust_fit": "learning filter L = long noncausal FIR fitted by least squares to the learning bound's optimal "
-                  "F = Q L over every stable plant case and scaled into the certificate of eq. 4.9 (Q_ILC = 1; "
-                  "applied offline between trials to the recorded error, with its preview)",
+                  "F = Q L over every stable plant case, scaled into the certificate of eq. 4.9 and corrected by a "
+                  "short FIR chosen by a cone program that holds eq. 4.9 on the design and 10x denser grids "
+                  "(Q_ILC = 1; applied offline between trials to the recorded error, with its preview)",
 }
 
 

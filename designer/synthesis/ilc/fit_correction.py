@@ -27,18 +27,15 @@ violated peaks on both grids, until none is violated by more than
 built for the active points only; the violation on the whole grids is
 evaluated from ``D``'s response (Horner's rule).
 
-The objective keeps ``F0``'s learning: ``"distance"`` minimises the mean of
+The objective keeps ``F0``'s learning: it minimises the mean of
 ``|D T_u,i|^2`` over the design grid (the nominal plant plus ``w`` times the
-other stable cases' mean), ``"learning"`` the mean of ``|1 - g_i|^2`` (the
-objective of :mod:`designer.synthesis.ilc.robust_fir` with the offset); both
-plus the tap energy of ``D``.
+other stable cases' mean) plus the tap energy of ``D``: the smallest change
+of every case's ``F T_u`` that restores the certificate.
 """
 
 from __future__ import annotations
 
 import time
-from typing import Literal
-
 import numpy as np
 
 from designer.errors import SpecError
@@ -117,21 +114,18 @@ def _violation(g: np.ndarray, margin: np.ndarray, slack: np.ndarray) -> np.ndarr
     return np.abs(1 - g) + margin * np.abs(g) - (1 + slack)
 
 
-def _objective(design: list[tuple[np.ndarray, np.ndarray, np.ndarray]], spec: RobustFirSpec, ts_s: float,
-               kind: str) -> tuple[np.ndarray, np.ndarray, float]:
-    """``(P, c, const)`` of the mean ``|r - C d|^2`` over each case's subsampled design grid (module doc)."""
+def _objective(design: list[tuple[np.ndarray, np.ndarray, np.ndarray]], spec: RobustFirSpec,
+               ts_s: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """``(P, c, const)`` of the mean ``|D T_u|^2`` over each case's subsampled design grid (module doc)."""
     n_other = max(1, len(design) - 1)
-    p, c, const = np.zeros((spec.n_taps, spec.n_taps)), np.zeros(spec.n_taps), 0.0
-    for i, (f, tu, g0) in enumerate(design):
+    p = np.zeros((spec.n_taps, spec.n_taps))
+    for i, (f, tu, _) in enumerate(design):
         sel = slice(None, None, spec.subsample)
         rows = _rows(f[sel], tu[sel], spec, ts_s)
-        r = np.zeros(rows.shape[0], complex) if kind == "distance" else 1 - g0[sel]
         w = (1.0 if i == 0 else spec.robust_weight / n_other) / max(1, rows.shape[0])
         p += 2 * w * np.real(rows.conj().T @ rows)
-        c -= 2 * w * np.real(r.conj() @ rows)
-        const += w * float(np.sum(np.abs(r) ** 2))
     p += 2 * spec.tap_weight * np.eye(spec.n_taps)
-    return p, c, const
+    return p, np.zeros(spec.n_taps), 0.0
 
 
 def _active_cases(grids: list[tuple], slacks: list[float], margins: list[np.ndarray], active: list[np.ndarray],
@@ -162,8 +156,7 @@ def _grids(cases: CaseResponses, verify: CaseResponses | None, base: Noncausal) 
 
 
 def corrected_learning(base: Noncausal, cases: CaseResponses, ts_s: float, spec: RobustFirSpec, *,
-                       verify: CaseResponses | None = None,
-                       objective: Literal["distance", "learning"] = "distance") -> RobustFirSolution:
+                       verify: CaseResponses | None = None) -> RobustFirSolution:
     """``F0 + D`` with the short FIR ``D`` of the module doc (``Q_ILC = 1``).
 
     Parameters
@@ -178,8 +171,6 @@ def corrected_learning(base: Noncausal, cases: CaseResponses, ts_s: float, spec:
         Size of ``D`` and the program's tolerances (``q_band`` unused).
     verify : Mapping, optional
         The same cases on the certificate's denser grids (constraints there too).
-    objective : {"distance", "learning"}
-        What the program minimises (module doc).
 
     Raises
     ------
@@ -188,10 +179,8 @@ def corrected_learning(base: Noncausal, cases: CaseResponses, ts_s: float, spec:
     SolverError
         If Clarabel does not reach an optimal status otherwise.
     """
-    if objective not in ("distance", "learning"):
-        raise SpecError(f"unknown correction objective {objective!r}")
     grids = _grids(cases, verify, base)
-    obj = _objective([d for _, d, _ in grids], spec, ts_s, objective)
+    obj = _objective([d for _, d, _ in grids], spec, ts_s)
     slacks = [-spec.violation_tol if i == 0 else spec.slack for i in range(len(grids))]
     margins = [_margins(g0, spec) for _, _, (_, _, g0) in grids]
     active = []
