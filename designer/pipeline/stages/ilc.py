@@ -9,16 +9,13 @@ report section :mod:`designer.report.sections.ilc`.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from designer.export.coefficients import filter_record
-from designer.lti.loop import closed_loop, passthrough_controller
+from designer.lti.loop import passthrough_controller
 from designer.lti.noncausal import Noncausal
-from designer.lti.statespace import StateSpace
 from designer.pipeline.context import RunContext
 from designer.pipeline.outputs import StageOutput
 from designer.report.blocks import ReportSection
@@ -26,19 +23,20 @@ from designer.report.sections import ilc as section
 from designer.simulation.engine import LoopSimulator
 from designer.simulation.ilc_study import IlcStudy, ilc_study, study_trials
 from designer.simulation.trials import TrialSetup
-from designer.synthesis.ilc.bound import LearningBound, learning_bound
-from designer.synthesis.ilc.certificate import CaseResponses, ConvergenceCertificate, dense_responses
+from designer.synthesis.ilc.bound import LearningBound, learning_bound, margin_tradeoff
+from designer.synthesis.ilc.certificate import CaseResponses, ConvergenceCertificate
 from designer.synthesis.ilc.design import IlcDesign, IlcFilters, design_ilc
 from designer.synthesis.ilc.loops import IlcLoops, ilc_loops
 from designer.synthesis.ilc.q_design import QDesign
 from designer.synthesis.ilc.spec import IlcSpec
+from designer.synthesis.ilc.verify_grid import verification_cases
 
 NAME = "ilc"
 TITLE = "Iterative learning control for multiple spirals"
 REQUIRES: tuple[str, ...] = ("plant", "dob", "trajectory", "disturbances", "spiral")
 
-#: Learning models of the learning-filter table's nominal-plant designs (with ``robust_fit`` deployed, the
-#: cone program's ``robust_fir`` design over the plant cases too).
+#: Learning models of the learning-filter table's nominal-plant designs (with ``robust_fit`` deployed and
+#: ``[ilc] compare_robust_fir``, the cone program's ``robust_fir`` design over the plant cases too).
 ALTERNATIVE_MODELS = ("full", "nominal")
 
 _LEARNING_RECORD = {
@@ -48,8 +46,9 @@ _LEARNING_RECORD = {
     "robust_fir": "learning filter L = FIR chosen with Q_ILC by a second-order cone program over every stable plant "
                   "case (eq. 4.9; finite preview, runs in the header)",
     "robust_fit": "learning filter L = long noncausal FIR fitted by least squares to the learning bound's optimal "
-                  "F = Q L over every stable plant case and scaled into the certificate of eq. 4.9 (Q_ILC = 1; "
-                  "applied offline between trials to the recorded error, with its preview)",
+                  "F = Q L over every stable plant case, scaled into the certificate of eq. 4.9 and corrected by a "
+                  "short FIR chosen by a cone program that holds eq. 4.9 on the design and 10x denser grids "
+                  "(Q_ILC = 1; applied offline between trials to the recorded error, with its preview)",
 }
 
 
@@ -118,16 +117,13 @@ def _bound(spec: IlcSpec, loops: IlcLoops, design: IlcDesign, study: IlcStudy) -
     def deployed_fn(f_hz: np.ndarray) -> np.ndarray:
         return dep.q_response(f_hz) * dep.learning.freqresp(f_hz)
 
-    return learning_bound(loops.cases, errors, loops.ts_s, margin=spec.convergence_margin,
-                          growth_tolerance=spec.growth_tolerance, trials=min(4, spec.trials - 1),
-                          deployed_fn=deployed_fn)
-
-
-def _dense_cases(loops: IlcLoops, case_models: Sequence[tuple[str, Any]], controller: StateSpace) -> CaseResponses:
-    """Every stable case's ``T_u`` on its grid ten times denser (the deployed design's certificate)."""
-    tu = {cid: closed_loop(d.ss, controller).select(inputs="r", outputs="y") for cid, d in case_models
-          if loops.cases.get(cid) is not None}
-    return dense_responses(loops.cases, tu)
+    trials = min(4, spec.trials - 1)
+    bound = learning_bound(loops.cases, errors, loops.ts_s, margin=spec.convergence_margin,
+                           growth_tolerance=spec.growth_tolerance, trials=trials, deployed_fn=deployed_fn)
+    if not spec.bound_margins:
+        return bound
+    return replace(bound, tradeoff=margin_tradeoff(loops.cases, errors, loops.ts_s, margins=spec.bound_margins,
+                                                   growth_tolerance=spec.growth_tolerance, trials=trials))
 
 
 def run(ctx: RunContext) -> StageOutput:
@@ -143,10 +139,13 @@ def run(ctx: RunContext) -> StageOutput:
     loops = ilc_loops(pss, ctrl.ss(), [(cid, d.ss) for cid, d in case_models],
                       feedforward_zpet=sp.zpet_shaped.zpet)
     ctx.progress.step(f"ILC design ({spec.learning_model} learning model, Q_ILC, convergence certificate)")
-    alternatives = ALTERNATIVE_MODELS + (("robust_fir",) if spec.learning_model == "robust_fit" else ())
+    alternatives = ALTERNATIVE_MODELS + (("robust_fir",) if spec.learning_model == "robust_fit"
+                                         and spec.compare_robust_fir else ())
+    # the certificate's denser grids: the deployed design's eq. 4.9 there (every learning model), and the fitted
+    # filter's correction holds it there too
+    verify = verification_cases(ctrl.ss(), [(cid, d.ss) for cid, d in case_models])
     design = design_ilc(spec, loops, zpet_spec=prob.section("zpet"), alternatives=alternatives,
-                        nominal_study=spec.deterministic_design == "nominal",
-                        dense_cases=_dense_cases(loops, case_models, ctrl.ss()))
+                        nominal_study=spec.deterministic_design == "nominal", verify=verify)
     setup = TrialSetup(sim=sp.sim_shaped, y_d_track=tr.pos_track, u1_track=sp.u1_shaped,
                        disturbances=ctx.data("disturbances"), learning=design.learning, q=design.q,
                        model_sim=LoopSimulator(pss, ctrl.ss()),

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from designer.report.blocks import Certificate
-from designer.report.sections.ilc_bound import bound_note
+from designer.report.sections.ilc_bound import bound_note, fit_certificate
 from designer.report.sections.ilc_report import IlcReport, max_error_note, residual
 from designer.synthesis.ilc.certificate import NOMINAL_GUARD
 from designer.synthesis.ilc.residual import ResidualBand
@@ -150,6 +150,8 @@ def _deployed_study_certificates(r: IlcReport) -> list[Certificate]:
                                f"{sol.status}, duality gap {sol.duality_gap:.1e}, constraint violation on the grid "
                                f"{sol.max_violation:.1e}", "Solved or AlmostSolved, gap and violation <= 1e-6",
                                fir.note, role="deployed"))
+    if r.design.deployed.fit is not None:
+        out.append(fit_certificate(r.design.deployed.fit, r.loops.nominal_id))
     if r.design.deployed.case_lifted_interior_norm:
         out.append(_lifted_certificate(r))
     if not r.study.cases:

@@ -23,10 +23,10 @@ and the certificate is stated with a growth tolerance ``eps`` per trial
 The tolerance is for those perturbed cases. The nominal plant, which the
 learning filter is made for, is held to the strict eq. 4.9 by the deployed
 design's certificate (:func:`deployed_convergence_certificate`), up to a guard
-:data:`NOMINAL_GUARD` far below any growth tolerance, on a grid
-:data:`DENSE_FACTOR` times denser than the design grid (:func:`dense_responses`):
-a design may meet its conditions at the grid points it was made on and break
-them between.
+:data:`NOMINAL_GUARD` far below any growth tolerance, on grids
+:data:`DENSE_FACTOR` times denser than the design grids
+(:mod:`designer.synthesis.ilc.verify_grid`): a design may meet its conditions
+at the grid points it was made on and break them between.
 """
 
 from __future__ import annotations
@@ -39,23 +39,20 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from designer.errors import SpecError
-from designer.lti.frequency import SchurResponse
-from designer.lti.statespace import StateSpace
 from designer.synthesis.ilc.lifted import (LiftedNorms, lifted_convergence_norm, lifted_convergence_norms,
                                            lifted_end_effect, lifted_norms)
 
 __all__ = ["BAND_GAIN", "NOMINAL_GUARD", "DENSE_FACTOR", "CaseResponses", "ConvergenceCertificate", "rho_and_margin",
-           "convergence_certificate", "refine_grid", "dense_responses", "deployed_convergence_certificate",
+           "convergence_certificate", "deployed_convergence_certificate",
            "lifted_convergence_norm", "lifted_convergence_norms", "lifted_end_effect", "LiftedNorms", "lifted_norms",
            "phase_reversal"]
 
 #: The learning band: ``|Q L T_u| >= BAND_GAIN``.
 BAND_GAIN = 0.05
 
-#: The nominal plant's guard on the strict eq. 4.9, ``rho <= 1 + NOMINAL_GUARD``: the tolerance to which the
-#: robust FIR design holds the nominal plant's cones on its grid (``RobustFirSpec.violation_tol``), a thousandth
-#: of the default growth tolerance; over 100 trials it lets a component grow by at most 1e-4.
-NOMINAL_GUARD = 1e-6
+#: The nominal plant's guard on the strict eq. 4.9, ``rho <= 1 + NOMINAL_GUARD``: rounding level, far below any
+#: growth tolerance (the perturbed cases').
+NOMINAL_GUARD = 1e-9
 #: The deployed design's certificate grid has this many times the points of the design grid.
 DENSE_FACTOR = 10
 
@@ -230,52 +227,6 @@ def convergence_certificate(q_fn: Callable[[np.ndarray], np.ndarray], l_fn: Call
                                   case_worst_f_hz=case_f)
 
 
-def refine_grid(f_hz: ArrayLike, factor: int) -> np.ndarray:
-    """The grid with every interval split into ``factor`` equal parts (it keeps every point of ``f_hz``).
-
-    Parameters
-    ----------
-    f_hz : array_like
-        Increasing grid [Hz].
-    factor : int
-        Parts per interval (``factor`` times the points, less ``factor - 1``).
-    """
-    f = np.asarray(f_hz, float)
-    if f.ndim != 1 or f.size < 2 or np.any(np.diff(f) <= 0) or int(factor) < 1:
-        raise SpecError("refine_grid needs an increasing grid of >= 2 points and factor >= 1")
-    t = np.arange(int(factor)) / int(factor)
-    return np.r_[(f[:-1, None] + np.diff(f)[:, None] * t[None, :]).ravel(), f[-1]]
-
-
-def dense_responses(cases: CaseResponses, loops: Mapping[str, StateSpace],
-                    factor: int = DENSE_FACTOR) -> dict[str, tuple[np.ndarray, np.ndarray] | None]:
-    """Every stable case's ``T_u`` on its design grid refined ``factor`` times (:func:`refine_grid`).
-
-    The responses are computed from the closed loops (complex Schur form,
-    :class:`~designer.lti.frequency.SchurResponse`), not interpolated: the new
-    points are where a design made on the design grid may break its conditions.
-
-    Parameters
-    ----------
-    cases : Mapping
-        ``{case_id: (f_hz, T_u)}`` on the design grids (``None``: unstable, kept ``None``).
-    loops : Mapping
-        ``{case_id: SISO T_u: r -> y}`` of every stable case.
-    factor : int
-        Refinement of each design grid.
-    """
-    out = {}
-    for cid, pair in cases.items():
-        if pair is None:
-            out[cid] = None
-            continue
-        if cid not in loops:
-            raise SpecError(f"dense_responses: no closed loop of the stable case {cid!r}")
-        f = refine_grid(pair[0], factor)
-        out[cid] = (f, SchurResponse(loops[cid])(f))
-    return out
-
-
 def deployed_convergence_certificate(q_fn: Callable[[np.ndarray], np.ndarray],
                                      l_fn: Callable[[np.ndarray], np.ndarray], dense_cases: CaseResponses, *,
                                      nominal_id: str, margin: float, growth_tolerance: float,
@@ -285,7 +236,7 @@ def deployed_convergence_certificate(q_fn: Callable[[np.ndarray], np.ndarray],
 
     The same conditions as :func:`convergence_certificate` (``rho`` everywhere, the normalised margin in the
     learning band) on every case's grid :data:`DENSE_FACTOR` times denser than its design grid
-    (:func:`dense_responses`): the perturbed stable cases with ``rho <= 1 + growth_tolerance``, the nominal
+    (:func:`~designer.synthesis.ilc.verify_grid.verification_cases`): the perturbed stable cases with ``rho <= 1 + growth_tolerance``, the nominal
     plant with ``rho <= 1 + nominal_guard``. An unstable case fails (its loop is judged by the stability
     certificate; the caller counts the stable cases). Whatever chose the filters (ZPET, robust FIR, fitted FIR).
 
@@ -296,7 +247,7 @@ def deployed_convergence_certificate(q_fn: Callable[[np.ndarray], np.ndarray],
     l_fn : callable
         ``f_hz -> response`` of the learning filter (preview included).
     dense_cases : Mapping
-        ``{case_id: (f_hz, T_u)}`` on the dense grids (:func:`dense_responses`), ``None`` for an unstable loop.
+        ``{case_id: (f_hz, T_u)}`` on the dense grids, ``None`` for an unstable loop.
     nominal_id : str
         The nominal plant's case.
     margin : float

@@ -244,12 +244,13 @@ def _optimised_q(spec: IlcSpec, learning: Noncausal, loops: IlcLoops) -> tuple[Q
     return qd, note
 
 
-def _certified(spec: IlcSpec, learning: Noncausal | None, loops: IlcLoops) -> IlcFilters:
+def _certified(spec: IlcSpec, learning: Noncausal | None, loops: IlcLoops,
+               verify: CaseResponses | None = None) -> IlcFilters:
     """``Q_ILC`` by the table (``L`` too for the robust models) and the certificate on every case; the nominal must pass."""
     ts = loops.ts_s
     qd, note, fir, fit = None, "", None, None
     if spec.learning_model == "robust_fit":
-        fit = robust_fit_design(spec, loops)
+        fit = robust_fit_design(spec, loops, verify=verify)
         learning, betas, q = fit.learning, (), unit_q(ts)
         if not fit.all_certified:
             note = (f"the fitted F is certified on {fit.cases_certified}/{fit.cases_stable} stable cases only "
@@ -330,7 +331,7 @@ def nominal_plant_design(spec: IlcSpec, loops: IlcLoops, learning_model: str, *,
 
 def design_ilc(spec: IlcSpec, loops: IlcLoops, *, zpet_spec: ZpetSpec | None = None, certify: bool = True,
                nominal_study: bool = False, alternatives: Sequence[str] = (),
-               dense_cases: CaseResponses | None = None) -> IlcDesign:
+               verify: CaseResponses | None = None) -> IlcDesign:
     """The ZPET-ILC design of one loop (module doc).
 
     Parameters
@@ -351,10 +352,10 @@ def design_ilc(spec: IlcSpec, loops: IlcLoops, *, zpet_spec: ZpetSpec | None = N
     alternatives : sequence of str
         Learning models for which to design the nominal-plant design too (a robust model: its design over
         the plant cases, as if deployed).
-    dense_cases : Mapping, optional
-        ``{case_id: (f_hz, T_u)}`` of every case on a grid ten times denser than ``loops``'
-        (:func:`~designer.synthesis.ilc.certificate.dense_responses`): the deployed design's
-        ``dense_certificate`` is taken on them.
+    verify : Mapping, optional
+        The plant cases on the certificate's denser grids (:mod:`designer.synthesis.ilc.verify_grid`): the
+        ``"robust_fit"`` correction holds eq. 4.9 there too, and the deployed design's ``dense_certificate``
+        (:func:`~designer.synthesis.ilc.certificate.deployed_convergence_certificate`) is taken on them.
 
     Raises
     ------
@@ -372,10 +373,10 @@ def design_ilc(spec: IlcSpec, loops: IlcLoops, *, zpet_spec: ZpetSpec | None = N
         return IlcDesign(deployed=IlcFilters(
             learning_model=spec.learning_model, learning=learning, q=q_ilc(betas, loops.ts_s), ts_s=loops.ts_s,
             betas=betas, bandwidth_hz=q_bandwidth_hz(betas, loops.ts_s) if betas else None))
-    deployed = _certified(spec, learning, loops)
-    if dense_cases is not None:
+    deployed = _certified(spec, learning, loops, verify)
+    if verify is not None:
         deployed = replace(deployed, dense_certificate=deployed_convergence_certificate(
-            deployed.q_response, deployed.learning.freqresp, dense_cases, nominal_id=loops.nominal_id,
+            deployed.q_response, deployed.learning.freqresp, verify, nominal_id=loops.nominal_id,
             margin=spec.convergence_margin, growth_tolerance=spec.growth_tolerance,
             lifted_norm=deployed.certificate.lifted_norm))
     nominal, note = None, ""
@@ -387,7 +388,8 @@ def design_ilc(spec: IlcSpec, loops: IlcLoops, *, zpet_spec: ZpetSpec | None = N
     alts = {}
     for model in alternatives:
         try:
-            alts[model] = (_certified(replace(spec, learning_model=model), None, loops) if model in _ROBUST_MODELS
+            alts[model] = (_certified(replace(spec, learning_model=model), None, loops, verify)
+                           if model in _ROBUST_MODELS
                            else nominal_plant_design(spec, loops, model, zpet_spec=zpet_spec))
         except (InfeasibleDesignError, CertificateError):
             alts[model] = None
