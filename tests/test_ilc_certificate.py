@@ -5,8 +5,9 @@
   with ``rho = 1 + 3e-4`` passes the growth tolerance (1e-3) of the design's
   certificate but fails the strict one; a perturbed case fails only between
   the design grid's points and is caught on the dense grid;
-* ``slow``: the main problem with ``ilc.learning_model = "robust_fit"`` exits 6,
-  its header is not verified and the command line names the failed certificates.
+* ``slow``: the main problem with ``ilc.learning_model = "robust_fir"`` (the cone program holds the nominal
+  plant to ``rho <= 1`` on its design grid only) exits 6 on the 10x grid's certificate, its header is not
+  verified and the command line names the failed certificates.
 """
 
 from __future__ import annotations
@@ -26,7 +27,6 @@ TS = 1 / 26400
 ROOT = Path(__file__).resolve().parents[1]
 MAIN = ROOT / "problems" / "nss_spiral.toml"
 DENSE_NAME = "ILC convergence (eq. 4.9) on the 10x denser grid, every stable case"
-NOMINAL_NAME = "ILC convergence (eq. 4.9), simulated nominal plant"
 
 
 def _learning(f_hz: np.ndarray) -> np.ndarray:
@@ -84,15 +84,16 @@ def test_deployed_certificate_needs_the_nominal_case():
 
 
 @pytest.mark.slow
-def test_robust_fit_deployed_exits_6_and_names_the_failed_ilc_certificates(tmp_path, capsys):
-    out = tmp_path / "fit"
-    code = cli.main(["run", str(MAIN), "--out", str(out), "--quiet", "--set", 'ilc.learning_model="robust_fit"',
+def test_robust_fir_deployed_exits_6_on_the_dense_grid_certificate(tmp_path, capsys):
+    out = tmp_path / "fir"
+    code = cli.main(["run", str(MAIN), "--out", str(out), "--quiet", "--set", 'ilc.learning_model="robust_fir"',
                      "--stages", "ilc,export"])
     err = capsys.readouterr().err
     assert code == 6, err
     summary = json.loads((out / "summary.json").read_text())
     failed = summary["certificates"]["failed"]
-    assert DENSE_NAME in failed and NOMINAL_NAME in failed and summary["certificates"]["verified"] is False
+    assert DENSE_NAME in failed and summary["certificates"]["verified"] is False
+    assert summary["ilc"]["deployed"]["dense_grid"]["nominal_rho_max"] > 1 + NOMINAL_GUARD
     header = (out / "coefficients.h").read_text()
     assert "#define DESIGNER_EXPORT_VERIFIED 0" in header
     for name in failed:
