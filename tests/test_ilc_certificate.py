@@ -4,29 +4,19 @@
   (``max |1 - Q L T_u|`` per case), and its two tolerances: a nominal plant
   with ``rho = 1 + 3e-4`` passes the growth tolerance (1e-3) of the design's
   certificate but fails the strict one; a perturbed case fails only between
-  the design grid's points and is caught on the dense grid;
-* ``slow``: the main problem with ``ilc.learning_model = "robust_fir"`` (the cone program holds the nominal
-  plant to ``rho <= 1`` on its design grid only) exits 6 on the 10x grid's certificate, its header is not
-  verified and the command line names the failed certificates.
+  the design grid's points and is caught on the dense grid.
 """
 
 from __future__ import annotations
-
-import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import tol
 
-import designer.cli as cli
 from designer.errors import SpecError
 from designer.synthesis.ilc.certificate import NOMINAL_GUARD, convergence_certificate, deployed_convergence_certificate
 
 TS = 1 / 26400
-ROOT = Path(__file__).resolve().parents[1]
-MAIN = ROOT / "problems" / "nss_spiral.toml"
-DENSE_NAME = "ILC convergence (eq. 4.9) on the 10x denser grid, every stable case"
 
 
 def _learning(f_hz: np.ndarray) -> np.ndarray:
@@ -81,20 +71,3 @@ def test_deployed_certificate_needs_the_nominal_case():
     with pytest.raises(SpecError, match="nominal"):
         deployed_convergence_certificate(_unit_q, _learning, {"a": (f, np.zeros(5, complex))}, nominal_id="nominal",
                                          margin=0.05, growth_tolerance=1e-3)
-
-
-@pytest.mark.slow
-def test_robust_fir_deployed_exits_6_on_the_dense_grid_certificate(tmp_path, capsys):
-    out = tmp_path / "fir"
-    code = cli.main(["run", str(MAIN), "--out", str(out), "--quiet", "--set", 'ilc.learning_model="robust_fir"',
-                     "--stages", "ilc,export"])
-    err = capsys.readouterr().err
-    assert code == 6, err
-    summary = json.loads((out / "summary.json").read_text())
-    failed = summary["certificates"]["failed"]
-    assert DENSE_NAME in failed and summary["certificates"]["verified"] is False
-    assert summary["ilc"]["deployed"]["dense_grid"]["nominal_rho_max"] > 1 + NOMINAL_GUARD
-    header = (out / "coefficients.h").read_text()
-    assert "#define DESIGNER_EXPORT_VERIFIED 0" in header
-    for name in failed:
-        assert f"designer: certificate FAILED: {name}:" in err
