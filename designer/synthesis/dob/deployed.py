@@ -41,9 +41,11 @@ from designer.plants.spec import PlantModel
 from designer.synthesis.dob.controller import DobController, nominal_double_integrator
 from designer.synthesis.dob.design import design_loop_pd
 from designer.synthesis.dob.joint.certify import certificate_grid, certify_design
+from designer.synthesis.dob.joint.global_step import global_step
+from designer.synthesis.dob.joint.global_study import design_params
 from designer.synthesis.dob.joint.qfamily import q_family, warped_rad_s
 from designer.synthesis.dob.joint.reach import cutoff_reachable
-from designer.synthesis.dob.joint.robust import joint_problem, robust_optimum
+from designer.synthesis.dob.joint.robust import RobustOptimum, joint_problem, robust_optimum
 from designer.synthesis.dob.joint.sensitivity import SdobLimit
 from designer.synthesis.dob.joint.spec import DobJointSpec, JointDesign
 from designer.synthesis.dob.margins import dob_sensitivity
@@ -168,6 +170,32 @@ def joint_loop(design: JointDesign, plant: PlantModel, cases: Sequence[tuple[str
     return pd, ctrl, check_loop(ctrl, cases, label, ls, dob_spec)
 
 
+def _global(problem, opt: RobustOptimum, certified, spec: DobJointSpec, plant: PlantModel,
+            cases: Sequence[tuple[str, DiscretePlant]], loop_spec: LoopSpec, dob_spec: DobSpec
+            ) -> tuple[RobustOptimum, tuple[JointDesign, tuple[PdDesign, DobController, LoopCheck]] | None]:
+    """The global step at ``deploy_global_target_hz`` and the design it deploys, if any (module doc).
+
+    The step's candidates get the dense-grid cutoff (``certified``); those certified at or above the
+    target are taken in decreasing ``J`` (ties: the step's order), and the first whose PD meets ``[loop]``
+    on every case with every closed loop stable is deployed. None such: the branch and bound's design
+    stays. The step's record joins the search's (``opt.global_step``).
+    """
+    target = spec.deploy_global_target_hz
+    step = global_step(problem, opt.records, opt.best, design_params(problem, opt.best), target,
+                       spec.deploy_global_structures, spec.global_seed, spec.deploy_global_maxiter,
+                       spec.deploy_global_popsize, spec.deploy_global_slack)
+    opt = replace(opt, global_step=step)
+    ok = [(n, c) for n, c in enumerate(certified(c) for c in step.candidates) if c.q_cutoff_hz >= target]
+    for _, c in sorted(ok, key=lambda t: (-t[1].objective, t[0])):
+        try:
+            loop = joint_loop(c, plant, cases, loop_spec, dob_spec, "deployed")
+        except InfeasibleDesignError:
+            continue
+        if loop[2].n_stable == loop[2].n_total:
+            return replace(opt, deployed_by="global step"), (c, loop)
+    return opt, None
+
+
 def deploy_dob(plant: PlantModel, replica: DobDesign, joint_spec: DobJointSpec, shaping_spec: ShapingSpec,
                dob_spec: DobSpec, loop_spec: LoopSpec) -> DobDesign:
     """The design record with its deployed controller chosen by ``dob_spec.deploy`` (module doc).
@@ -216,14 +244,22 @@ def deploy_dob(plant: PlantModel, replica: DobDesign, joint_spec: DobJointSpec, 
         raise InfeasibleDesignError(_no_design(plant, problem, opt, d, certified, spec, shaping_spec, dob_spec))
     t1 = time.perf_counter()
     ls = _all_cases(loop_spec)
-    try:
-        pd, ctrl, loop = joint_loop(d, plant, cases, loop_spec, dob_spec, "deployed")
-    except InfeasibleDesignError as exc:
-        gsd = d.shaping(ts)[1]
-        gs_sos = to_sos(gsd) if gsd is not None else None
-        q, nominal = d.q(ts), nominal_double_integrator(k0, ts, d.delay_steps)
-        raise InfeasibleDesignError(f"{exc}. {pd_relaxation(plant, cases, q, nominal, gs_sos, ls, dob_spec)}"
-                                    ) from exc
+    found = None
+    if spec.deploy_global_target_hz is not None and d.q_cutoff_hz < spec.deploy_global_target_hz:
+        opt, found = _global(problem, opt, certified, spec, plant, cases, loop_spec, dob_spec)
+        times["global_s"] = time.perf_counter() - t1
+        t1 = time.perf_counter()
+    if found is not None:
+        d, (pd, ctrl, loop) = found
+    else:
+        try:
+            pd, ctrl, loop = joint_loop(d, plant, cases, loop_spec, dob_spec, "deployed")
+        except InfeasibleDesignError as exc:
+            gsd = d.shaping(ts)[1]
+            gs_sos = to_sos(gsd) if gsd is not None else None
+            q, nominal = d.q(ts), nominal_double_integrator(k0, ts, d.delay_steps)
+            raise InfeasibleDesignError(f"{exc}. {pd_relaxation(plant, cases, q, nominal, gs_sos, ls, dob_spec)}"
+                                        ) from exc
     times["pd_s"] = time.perf_counter() - t1
     t2 = time.perf_counter()
     cert = certify_design(d, cases, k0, ts, dense)

@@ -43,7 +43,7 @@ from designer.synthesis.dob.joint.evaluator import StructureEvaluator
 from designer.synthesis.dob.joint.qfamily import q_family
 from designer.synthesis.dob.joint.spec import Structure
 
-__all__ = ["GlobalResult", "ViolationProblem", "global_violation", "global_feasibility"]
+__all__ = ["GlobalResult", "ViolationProblem", "global_violation", "global_feasibility", "start_points"]
 
 
 class ViolationProblem:
@@ -85,6 +85,23 @@ class ViolationProblem:
             self.hi[self.k:2 * self.k] = 0.0
         if not ev.tune_centre:
             self.lo[2 * self.k:] = self.hi[2 * self.k:] = 1.0
+
+    def point_arrays(self, idx: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Per-point data of the points ``idx`` for :func:`~designer.synthesis.dob.joint._de_kernels.population_h2`.
+
+        ``(index of each point's distinct frequency, cos theta and sin theta of the distinct frequencies,
+        Re and Im of R e^{j m theta}, Re and Im of Q e^{-j M theta}, |Q|^2 / b^2, |1 - Q e^{-j M theta}|^2 / s^2)``.
+
+        Parameters
+        ----------
+        idx : numpy.ndarray of int
+            Points of the live grid.
+        """
+        uth, inv = np.unique(self.ev.grid.theta[idx], return_inverse=True)
+        rot, qz = self._rot[idx], self._qz[idx]
+        return (inv.astype(np.int64).ravel(), np.cos(uth), np.sin(uth), np.ascontiguousarray(rot.real), np.ascontiguousarray(rot.imag),
+                np.ascontiguousarray(qz.real), np.ascontiguousarray(qz.imag), self._qabs[idx] ** 2,
+                np.abs(1.0 - qz) ** 2 / self._s ** 2)
 
     def params(self, u: np.ndarray) -> np.ndarray:
         """Parameter batch ``(B, 3, C)`` of search vectors ``u`` ``(B, 3k)`` (the other candidates off).
@@ -197,8 +214,16 @@ class GlobalResult:
         return self.violation <= 0.0
 
 
-def _start_points(ev: StructureEvaluator, stride: int = 4) -> np.ndarray:
-    """Every ``stride``-th point of each plant's live grid plus its resonance peaks and their neighbours."""
+def start_points(ev: StructureEvaluator, stride: int = 4) -> np.ndarray:
+    """Every ``stride``-th point of each plant's live grid plus its resonance peaks and their neighbours.
+
+    Parameters
+    ----------
+    ev : StructureEvaluator
+        The search's evaluator (its live grid and plant segments).
+    stride : int
+        Point stride per plant.
+    """
     keep = np.zeros(ev.grid.size, bool)
     for a, b in zip(ev.seg_start, ev.seg_end):
         keep[a:b:stride] = True
@@ -234,7 +259,7 @@ def global_violation(vp: ViolationProblem, seed: int, maxiter: int = 120, popsiz
         ``v`` on the whole grid, its parameters (3, C), designs evaluated.
     """
     ev = vp.ev
-    active = _start_points(ev)
+    active = start_points(ev)
     bounds = list(zip(vp.lo, vp.hi))
     fixed = vp.hi <= vp.lo
     bounds = [(lo, hi if hi > lo else lo + 1e-12) for lo, hi in bounds]

@@ -46,6 +46,7 @@ import numpy as np
 from designer.plants.spec import PlantModel
 from designer.synthesis.dob.joint.evaluate import design_grid, subset_grid
 from designer.synthesis.dob.joint.evaluator import StructureEvaluator
+from designer.synthesis.dob.joint.global_step import GlobalStep
 from designer.synthesis.dob.joint.local import coordinate_search
 from designer.synthesis.dob.joint.nlp import F_REF_HZ
 from designer.synthesis.dob.joint.reach import Reachability, cutoff_reachable
@@ -89,6 +90,10 @@ class RobustOptimum(StructureCounts):
         Where the small-gain bound of the structure with the highest bound not pruned binds:
         ``(structure, plant index, f_hz, f_c,ub [Hz], |Delta|_lb)``
         (:meth:`~designer.synthesis.dob.joint.bounds.StructureBounds.binding_point`).
+    global_step : GlobalStep or None
+        The global step after the branch and bound (set by the deployment; ``None``: not run).
+    deployed_by : str
+        Which step found the deployed design: ``"branch and bound"`` or ``"global step"``.
     """
 
     best: JointDesign | None
@@ -100,6 +105,8 @@ class RobustOptimum(StructureCounts):
     margin: float
     time_s: float
     bound_binding: tuple[Structure, int, float, float, float] | None = None
+    global_step: GlobalStep | None = None
+    deployed_by: str = "branch and bound"
 
     @property
     def covered(self) -> bool:

@@ -241,6 +241,21 @@ class StructureProblem:
         p = self._seen.get((st, self.spec.x_max if cap is None else float(cap)))
         return None if p is None else p.copy()
 
+    def nested_params(self, modes: Sequence[int], cap: float | None = None) -> list[np.ndarray]:
+        """Best parameters (3, C) found so far for ``modes`` and for each notch set nested in it (best first).
+
+        Parameters
+        ----------
+        modes : sequence of int
+            The notch set.
+        cap : float, optional
+            Largest notch coefficient of those optimisations (default ``x_max``).
+        """
+        cap = self.spec.x_max if cap is None else float(cap)
+        found = [(j, k, p) for k, ((m, c), (j, p)) in enumerate(self._found.items())
+                 if c == cap and set(m) <= set(modes)]
+        return [p.copy() for _, _, p in sorted(found, key=lambda t: (-t[0], t[1]))]
+
     def reference_params(self) -> tuple[np.ndarray, tuple[int, ...]] | None:
         """The report's fixed design on the candidates: ``(params (1, 3, C), modes)`` or ``None``."""
         ev, sp = self.ev, self.spec

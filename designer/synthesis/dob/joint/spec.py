@@ -129,11 +129,31 @@ class DobJointSpec:
     global_structures: int = param(8, doc="global search: structures searched in full (the best of a short "
                                           "screening run of every structure whose bound reaches the target)",
                                    min=1, max=10_000)
-    global_seed: int = param(1, doc="global search: seed of every evolution", min=0, max=2**32 - 1)
+    global_seed: int = param(1, doc="global search and the deployed DOB's global step: seed of every evolution",
+                             min=0, max=2**32 - 1)
     global_maxiter: int = param(120, doc="global search: generations per round (screening: a fifth)", min=1,
                                 max=100_000)
     global_bisect_steps: int = param(4, doc="global search: bisection steps in ln f_c below the target", min=0,
                                      max=50)
+    deploy_global_target_hz: float | None = param(None, doc="deployed DOB: global step after the branch and "
+                                                            "bound when its certified cutoff is below this "
+                                                            "equivalent cutoff (differential evolution at it on "
+                                                            "the local optimum's notch set and its supersets by "
+                                                            "one candidate, then the coordinate search from what "
+                                                            "it finds; a design certified at or above it is "
+                                                            "deployed, the best J of those; none: no step)",
+                                                  unit="Hz", gt=0)
+    deploy_global_structures: int = param(3, doc="deployed DOB, global step: structures searched at most (in "
+                                                 "increasing violation of their seeds at the target; the step "
+                                                 "stops at the first that reaches it)", min=1, max=1000)
+    deploy_global_maxiter: int = param(150, doc="deployed DOB, global step: generations per structure at most",
+                                       min=1, max=100_000)
+    deploy_global_popsize: int = param(10, doc="deployed DOB, global step: population per free search dimension",
+                                       min=1, max=1000)
+    deploy_global_slack: float = param(0.005, doc="deployed DOB, global step: an evolution stops once its best "
+                                                  "design meets both limits at the target with this relative "
+                                                  "slack at every point of the search grid (v < -slack)",
+                                       min=0, lt=0.5)
     study: bool = param(True, doc="run the single-spiral consequence study of the designs")
     study_cutoff_fractions: tuple[float, ...] = param((0.5, 0.75), doc="the joint designs are also studied with "
                                                                      "their Q cutoff scaled by these factors "
