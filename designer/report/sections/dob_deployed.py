@@ -4,7 +4,8 @@ Reads the :class:`~designer.synthesis.dob.result.JointDeployment` of a
 :class:`~designer.synthesis.dob.result.DobDesign` (``deploy = "joint"``): the
 words and tables of the search (structure, cutoff, binding limit, how many
 structures were optimised, pruned by their bound, left open, the bound of
-``J`` over the rest, the target-cutoff question), the per-case margins and
+``J`` over the rest, the global step at a target cutoff, the target-cutoff
+question), the per-case margins and
 certificates (role ``"deployed"``), and the summary keys.
 """
 
@@ -124,6 +125,52 @@ def _budget_text(opt) -> str:
     return " when the budget of optimisations was spent" if opt.n_open else ""
 
 
+def _global_text(j: JointDeployment) -> str:
+    """What the global step after the branch and bound did (empty if it did not run)."""
+    g = j.optimum.global_step
+    if g is None:
+        return ""
+    reached = [r for r in g.runs if r.reached]
+    how = (f"its design, certified at {j.design.q_cutoff_hz:.1f} Hz, is deployed" if j.optimum.deployed_by ==
+           "global step" else "no design it found was certified at the target with a PD meeting [loop] and every "
+                              "closed loop stable, so the branch and bound's design stays")
+    found = (f"; {reached[0].structure.describe(j.candidates)} reached it in {reached[0].generations} generations "
+             f"(v = {reached[0].violation:.4f}), raised by the coordinate search to {reached[0].cutoff_hz:.1f} Hz on "
+             f"the search grid" if reached else "; none reached it")
+    return (f"\n\nGlobal step (the branch and bound's certified cutoff is below {g.target_hz:g} Hz): differential "
+            f"evolution of the normalised violation v of both limits at {g.target_hz:g} Hz (fixed seed, seeded with "
+            f"the local optimum and the best designs of nested notch sets, stopped once v < 0 with its slack at "
+            f"every point of the search grid) on {len(g.runs)} structure(s) chosen from the local optimum's notch "
+            f"set and its supersets by one candidate (best seeds first){found}; {how}. Step {g.time_s:.1f} s.")
+
+
+def _global_table(j: JointDeployment) -> Table | None:
+    """The global step per structure searched (``None`` if it did not run)."""
+    g = j.optimum.global_step
+    if g is None:
+        return None
+    return Table(("structure", "v of the seeds", "best v", "generations", "designs evaluated", "f_c [Hz]",
+                  "time [s]"),
+                 tuple((r.structure.describe(j.candidates), r.seed_violation, r.violation, r.generations,
+                        r.evaluations, r.cutoff_hz, r.time_s) for r in g.runs),
+                 f"Deployed DOB search, global step at {g.target_hz:g} Hz (v <= 0: both limits hold at every point of "
+                 f"the search grid; f_c: the design raised from it, search grid)")
+
+
+def _global_summary(j: JointDeployment) -> dict | None:
+    """The ``dob.deployed.global`` keys (``None`` if the step did not run)."""
+    g = j.optimum.global_step
+    if g is None:
+        return None
+    by_step = j.optimum.deployed_by == "global step"
+    return {"target_hz": g.target_hz, "deployed": by_step, "time_s": g.time_s,
+            "cutoff_reached_hz": (j.design.q_cutoff_hz if by_step else max((r.cutoff_hz for r in g.runs), default=0.0)),
+            "structures": [{"structure": r.structure.describe(j.candidates), "violation": r.violation,
+                            "seed_violation": r.seed_violation, "generations": r.generations,
+                            "evaluations": r.evaluations, "cutoff_hz": r.cutoff_hz, "time_s": r.time_s}
+                           for r in g.runs]}
+
+
 def deployed_text(d: DobDesign, dspec: DobSpec, lspec: LoopSpec) -> Text:
     """The paragraph on the deployed DOB.
 
@@ -160,7 +207,7 @@ def deployed_text(d: DobDesign, dspec: DobSpec, lspec: LoopSpec) -> Text:
         f"behind it are sampled, the centre finer than the narrowest dip and x on a log lattice, widened, and "
         f"checked against random designs, not bounded by interval arithmetic), {opt.n_open} left "
         f"open{_budget_text(opt)}{gap}. Search {j.times_s.get('search_s', np.nan):.1f} s."
-        f"{_open_text(j)}{_bound_text(d)}{reach} {_binding_text(j)}"
+        f"{_open_text(j)}{_bound_text(d)}{reach} {_binding_text(j)}{_global_text(j)}"
         f"\n\nIts PD, designed with the [loop] limits on every case: crossover {j.pd.crossover_hz:.1f} Hz; "
         f"closed loop stable for {lc.n_stable}/{lc.n_total} cases (poles of closed_loop(plant, controller)); worst "
         f"case phase margin {min(c.margins.phase_margin_all_deg for c in lc.cases):.1f} deg, gain margin "
@@ -195,8 +242,9 @@ def deployed_tables(d: DobDesign) -> list[Table]:
                      tuple((r.structure.describe(j.candidates), r.bound, r.cutoff_bound_hz, r.objective,
                             r.q_cutoff_hz) for r in recs),
                      "Deployed DOB search: the best optimised structures"))
+    glob = _global_table(j)
     reach = deployed_reach_table(d)
-    return out + ([reach] if reach is not None else [])
+    return out + [t for t in (glob, reach) if t is not None]
 
 
 def deployed_certificates(d: DobDesign, dspec: DobSpec, lspec: LoopSpec, diagnoses: DobDiagnoses | None = None
@@ -307,7 +355,7 @@ def deployed_summary(d: DobDesign) -> dict:
                                      "cutoff_bound_hz": r.cutoff_bound_hz}
                                     for r in sorted((r for r in opt.records if r.status == "open"),
                                                     key=lambda r: -r.bound)]},
-            "reach": _reach_summary(j),
+            "reach": _reach_summary(j), "global": _global_summary(j),
             "pd_crossover_hz": j.pd.crossover_hz, "stable_cases": j.loop.n_stable, "total_cases": j.loop.n_total,
             "constraints": [_role_dict(r) for r in j.roles],
             "binding_constraint": (None if binding_role(j.roles) is None else

@@ -14,6 +14,16 @@ closed-loop poles and margins of every case
 (:func:`~designer.synthesis.dob.pd.check_loop`). The replica stays in the
 record (``replica``) for the side-by-side with the report.
 
+With ``[dob_joint] deploy_global_target_hz`` and a branch-and-bound design
+certified below it, the global step
+(:func:`~designer.synthesis.dob.joint.global_step.global_step`: differential
+evolution at the target on the local optimum's notch set and its supersets
+by one candidate, seeded with the local optimum) follows; a design it finds
+that is certified at or above the target (the dense grid, its PD under
+``[loop]`` on every case, every closed loop stable) is deployed, the best
+``J`` of those: the target is the cutoff, so such a design replaces the
+branch and bound's design whatever their ``J`` (:func:`_global`).
+
 Every limit's role at the deployed design is computed
 (:mod:`~designer.synthesis.dob.roles`): which DOB limit sets the cutoff, on
 which case and at which frequency, and the tightest ``[loop]`` limit of its PD.
@@ -178,14 +188,22 @@ def _global(problem, opt: RobustOptimum, certified, spec: DobJointSpec, plant: P
     The step's candidates get the dense-grid cutoff (``certified``); those certified at or above the
     target are taken in decreasing ``J`` (ties: the step's order), and the first whose PD meets ``[loop]``
     on every case with every closed loop stable is deployed. None such: the branch and bound's design
-    stays. The step's record joins the search's (``opt.global_step``).
+    stays. The dense grid only lowers a cutoff, so a candidate whose ``J`` on the search grid is at or
+    below a certified one's is not certified (it cannot come first). The step's record joins the
+    search's (``opt.global_step``).
     """
     target = spec.deploy_global_target_hz
     step = global_step(problem, opt.records, opt.best, design_params(problem, opt.best), target,
                        spec.deploy_global_structures, spec.global_seed, spec.deploy_global_maxiter,
                        spec.deploy_global_popsize, spec.deploy_global_slack)
     opt = replace(opt, global_step=step)
-    ok = [(n, c) for n, c in enumerate(certified(c) for c in step.candidates) if c.q_cutoff_hz >= target]
+    ok: list[tuple[int, JointDesign]] = []
+    for n, c in sorted(enumerate(step.candidates), key=lambda t: (-t[1].objective, t[0])):
+        if any(c.objective <= k.objective for _, k in ok):
+            continue
+        c = certified(c)
+        if c.q_cutoff_hz >= target:
+            ok.append((n, c))
     for _, c in sorted(ok, key=lambda t: (-t[1].objective, t[0])):
         try:
             loop = joint_loop(c, plant, cases, loop_spec, dob_spec, "deployed")
