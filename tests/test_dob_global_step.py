@@ -18,7 +18,7 @@ from _dob_helpers import small_structure_problem
 
 from designer.errors import SpecError
 from designer.synthesis.dob.joint.feasibility import ViolationProblem, start_points
-from designer.synthesis.dob.joint.global_step import _PopulationViolation, global_step, step_structures
+from designer.synthesis.dob.joint.global_step import PopulationViolation, global_step, step_structures
 from designer.synthesis.dob.joint.global_study import design_params
 from designer.synthesis.dob.joint.robust import robust_optimum
 from designer.synthesis.dob.joint.spec import DobJointSpec, Structure
@@ -49,11 +49,11 @@ def test_population_kernel_is_the_violation(small):
     u = vp.lo + rng.random((12, vp.lo.size)) * (vp.hi - vp.lo)
     for idx in (np.arange(pr.ev.grid.size), start_points(pr.ev)):
         ref = vp.violation(vp.params(u), idx if idx.size < pr.ev.grid.size else None)
-        got = _PopulationViolation(vp, idx)(u)
+        got = PopulationViolation(vp, idx)(u)
         assert got == pytest.approx(ref, rel=1e-9, abs=1e-9)
         # with a threshold: the exact value below it, a value at or above it otherwise (the early exit)
         thr = np.full(u.shape[0], float(np.median(ref)))
-        early = _PopulationViolation(vp, idx)(u, thr)
+        early = PopulationViolation(vp, idx)(u, thr)
         below = ref < thr
         assert early[below] == pytest.approx(ref[below], rel=1e-9, abs=1e-9)
         assert np.all(early[~below] >= thr[~below] * (1 - 1e-12) - 1e-12)

@@ -139,7 +139,7 @@ def _global_text(j: JointDeployment) -> str:
              f"the search grid" if reached else "; none reached it")
     return (f"\n\nGlobal step (the branch and bound's certified cutoff is below {g.target_hz:g} Hz): differential "
             f"evolution of the normalised violation v of both limits at {g.target_hz:g} Hz (fixed seed, seeded with "
-            f"the local optimum and the best designs of nested notch sets, stopped once v < 0 with its slack at "
+            f"the local optimum and the best designs of nested notch sets, stopped once v < -{g.slack:g} at "
             f"every point of the search grid) on {len(g.runs)} structure(s) chosen from the local optimum's notch "
             f"set and its supersets by one candidate (best seeds first){found}; {how}. Step {g.time_s:.1f} s.")
 

@@ -39,7 +39,7 @@ cannot meet ``[loop]`` gets the smallest relaxation of each limit by bisection.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -56,6 +56,7 @@ from designer.synthesis.dob.joint.global_study import design_params
 from designer.synthesis.dob.joint.qfamily import q_family, warped_rad_s
 from designer.synthesis.dob.joint.reach import cutoff_reachable
 from designer.synthesis.dob.joint.robust import RobustOptimum, joint_problem, robust_optimum
+from designer.synthesis.dob.joint.search import StructureProblem
 from designer.synthesis.dob.joint.sensitivity import SdobLimit
 from designer.synthesis.dob.joint.spec import DobJointSpec, JointDesign
 from designer.synthesis.dob.margins import dob_sensitivity
@@ -180,7 +181,8 @@ def joint_loop(design: JointDesign, plant: PlantModel, cases: Sequence[tuple[str
     return pd, ctrl, check_loop(ctrl, cases, label, ls, dob_spec)
 
 
-def _global(problem, opt: RobustOptimum, certified, spec: DobJointSpec, plant: PlantModel,
+def _global(problem: StructureProblem, opt: RobustOptimum, certified: Callable[[JointDesign], JointDesign],
+            spec: DobJointSpec, plant: PlantModel,
             cases: Sequence[tuple[str, DiscretePlant]], loop_spec: LoopSpec, dob_spec: DobSpec
             ) -> tuple[RobustOptimum, tuple[JointDesign, tuple[PdDesign, DobController, LoopCheck]] | None]:
     """The global step at ``deploy_global_target_hz`` and the design it deploys, if any (module doc).

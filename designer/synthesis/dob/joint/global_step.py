@@ -48,7 +48,7 @@ from designer.synthesis.dob.joint.local import coordinate_search
 from designer.synthesis.dob.joint.search import StructureProblem
 from designer.synthesis.dob.joint.spec import JointDesign, Structure, StructureRecord
 
-__all__ = ["StepRun", "GlobalStep", "global_step", "step_structures"]
+__all__ = ["StepRun", "GlobalStep", "PopulationViolation", "global_step", "step_structures"]
 
 _CR = 0.7                # crossover probability (scipy's default)
 _MUTATION = (0.5, 1.0)   # dithered differential weight (scipy's default)
@@ -105,16 +105,27 @@ class GlobalStep:
         The designs found at the target and raised from it (search grid; not yet certified).
     time_s : float
         Wall time [s].
+    slack : float
+        The evolutions' stop: ``v < -slack`` on the whole search grid.
     """
 
     target_hz: float
     runs: tuple[StepRun, ...]
     candidates: tuple[JointDesign, ...] = field(repr=False)
     time_s: float
+    slack: float = 0.0
 
 
-class _PopulationViolation:
-    """``v`` of a batch of search vectors on a point set by :func:`population_h2` (module doc)."""
+class PopulationViolation:
+    """``v`` of a batch of search vectors on a point set by :func:`population_h2` (module doc).
+
+    Parameters
+    ----------
+    vp : ViolationProblem
+        Structure and cutoff.
+    idx : numpy.ndarray of int
+        Points of the live grid evaluated.
+    """
 
     def __init__(self, vp: ViolationProblem, idx: np.ndarray) -> None:
         self.vp, self.idx = vp, np.asarray(idx, np.int64)
@@ -140,7 +151,15 @@ class _PopulationViolation:
         return out, gain
 
     def __call__(self, u: np.ndarray, thr: np.ndarray | None = None) -> np.ndarray:
-        """``v`` of the search vectors ``u`` (B, 3k); with ``thr`` (B,), a value ``>= thr`` once it is reached."""
+        """``v`` of the search vectors ``u`` (B, 3k); with ``thr`` (B,), a value ``>= thr`` once it is reached.
+
+        Parameters
+        ----------
+        u : numpy.ndarray
+            Search vectors (:meth:`~designer.synthesis.dob.joint.feasibility.ViolationProblem.params`).
+        thr : numpy.ndarray, optional
+            Per design, the value above which only "not better" matters (the evolution's parents).
+        """
         coef, gain = self._coef(self.vp.params(u))
         b = coef.shape[0]
         t2 = np.full(b, np.inf) if thr is None else np.square(np.maximum(np.asarray(thr, float) + 1.0, 0.0))
@@ -187,13 +206,13 @@ def _evolve(vp: ViolationProblem, seeds: Sequence[np.ndarray], seed: int, maxite
     n_pop = max(5, popsize * int(free.sum()))
     unit = _latin(rng, n_pop, d)
     us = np.array([vp.vector(s) for s in seeds]) if seeds else np.empty((0, d))
-    full = _PopulationViolation(vp, np.arange(ev.grid.size))
+    full = PopulationViolation(vp, np.arange(ev.grid.size))
     v_seeds = full(us) if len(us) else np.array([np.inf])
     order = np.argsort(v_seeds, kind="stable")[:n_pop] if len(us) else []
     for n, i in enumerate(order):
         unit[n] = np.where(free, (us[i] - lo) / np.where(free, span, 1.0), 0.0)
     pop = lo + np.clip(unit, 0.0, 1.0) * span
-    fun = _PopulationViolation(vp, start_points(ev))
+    fun = PopulationViolation(vp, start_points(ev))
     fit = fun(pop)
     n_eval, gen = n_pop + len(us), 0
     best_u, best_v = (us[order[0]].copy(), float(v_seeds[order[0]])) if len(us) else (pop[0].copy(), np.inf)
@@ -210,7 +229,7 @@ def _evolve(vp: ViolationProblem, seeds: Sequence[np.ndarray], seed: int, maxite
             grown = np.union1d(fun.idx, ev.peaks(h, positive=False, floor=float(fit[ib])))
             if grown.size == fun.idx.size:
                 break
-            fun = _PopulationViolation(vp, grown)
+            fun = PopulationViolation(vp, grown)
             fit = fun(pop)
             n_eval += n_pop
             continue
@@ -260,7 +279,7 @@ def step_structures(problem: StructureProblem, records: Sequence[StructureRecord
             continue
         vp = ViolationProblem(ev, st, target_hz)
         us = np.array([vp.vector(s) for s in list(seeds) + problem.nested_params(st.modes)])
-        rows.append((float(np.min(_PopulationViolation(vp, idx)(us))), -r.cutoff_bound_hz, k, st))
+        rows.append((float(np.min(PopulationViolation(vp, idx)(us))), -r.cutoff_bound_hz, k, st))
     return [(st, v) for v, _, _, st in sorted(rows, key=lambda t: t[:3])[:n]]
 
 
@@ -317,4 +336,4 @@ def global_step(problem: StructureProblem, records: Sequence[StructureRecord], l
         if v <= 0 and first:
             break
     return GlobalStep(target_hz=float(target_hz), runs=tuple(runs), candidates=tuple(cands),
-                      time_s=time.perf_counter() - t0)
+                      time_s=time.perf_counter() - t0, slack=float(delta))
