@@ -158,16 +158,20 @@ def _global_table(j: JointDeployment) -> Table | None:
 
 
 def _global_summary(j: JointDeployment) -> dict | None:
-    """The ``dob.deployed.global`` keys (``None`` if the step did not run)."""
+    """The ``dob.deployed.global`` keys (``None`` if the step did not run).
+
+    The work is given as generations and designs evaluated, not seconds: ``summary.json`` is the same bytes
+    for the same problem (the step's wall time is in the report and the stage's in ``timings.json``).
+    """
     g = j.optimum.global_step
     if g is None:
         return None
     by_step = j.optimum.deployed_by == "global step"
-    return {"target_hz": g.target_hz, "deployed": by_step, "time_s": g.time_s,
+    return {"target_hz": g.target_hz, "deployed": by_step, "slack": g.slack,
             "cutoff_reached_hz": (j.design.q_cutoff_hz if by_step else max((r.cutoff_hz for r in g.runs), default=0.0)),
             "structures": [{"structure": r.structure.describe(j.candidates), "violation": r.violation,
                             "seed_violation": r.seed_violation, "generations": r.generations,
-                            "evaluations": r.evaluations, "cutoff_hz": r.cutoff_hz, "time_s": r.time_s}
+                            "evaluations": r.evaluations, "cutoff_hz": r.cutoff_hz}
                            for r in g.runs]}
 
 
