@@ -224,12 +224,16 @@ def truncation_bounds(fixed: FixedSos, n_samples: int) -> list[float]:
     imp = np.zeros(int(n_samples))
     imp[0] = 1.0
     sums = [[0.0] * n_sec for _ in range(n_sec)]  # sums[j][k]: l1 of 1/A_j through stages j+1..k
-    for j in range(n_sec):
-        g = sig.lfilter([1.0], sec[j, 3:], imp)
-        sums[j][j] = float(np.sum(np.abs(g)))
-        for k in range(j + 1, n_sec):
-            g = sig.sosfilt(np.array(sec[k:k + 1]), g)
-            sums[j][k] = float(np.sum(np.abs(g)))
+    # Row j of ``g`` is the response of 1/A_j through the stages after j so far: stage k filters rows 0..k-1 in
+    # one sosfilt call (scipy runs the same per-row recursion on each row of a 2-D input, so each row is
+    # bitwise its own 1-D call) instead of one call per row.
+    g = np.empty((n_sec, imp.size))
+    for k in range(n_sec):
+        if k > 0:
+            g[:k] = sig.sosfilt(np.array(sec[k:k + 1]), g[:k], axis=-1)
+        g[k] = sig.lfilter([1.0], sec[k, 3:], imp)
+        for j in range(k + 1):
+            sums[j][k] = float(np.sum(np.abs(g[j])))
     lsb = 2.0 ** -(fixed.word_length_bits - 1)
     out = []
     for k in range(n_sec):

@@ -205,6 +205,19 @@ def figure(nrows: int = 1, ncols: int = 1, width_in: float = 7.5, height_in: flo
     return fig, ax
 
 
+def _tight_layout(fig: MplFigure) -> None:
+    """``tight_layout`` once, leaving the figure without a layout engine.
+
+    ``Figure.tight_layout`` leaves a placeholder engine behind, and
+    ``savefig`` draws a figure that has any engine once more (with drawing
+    switched off) before it renders: every tick and text metric computed a
+    second time for a layout that is already fixed. Without the engine the
+    render is the same and the extra pass is not made.
+    """
+    fig.tight_layout()
+    fig.set_layout_engine(None)
+
+
 def to_png(fig: MplFigure, dpi: int = _DPI, layout: bool = True) -> bytes:
     """Render and close ``fig``; PNG metadata stripped so bytes are reproducible.
 
@@ -221,7 +234,7 @@ def to_png(fig: MplFigure, dpi: int = _DPI, layout: bool = True) -> bytes:
 
     buf = io.BytesIO()
     if layout:
-        fig.tight_layout()
+        _tight_layout(fig)
     fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
     plt.close(fig)
     return buf.getvalue()
@@ -270,7 +283,7 @@ def to_block(fig: MplFigure, name: str, caption: str, dpi: int | None = None, ve
     import matplotlib.pyplot as plt
 
     opts = _OPTIONS.get()
-    fig.tight_layout()
+    _tight_layout(fig)
     svg = to_svg(fig) if vector else None
     if svg is not None and len(svg) > SVG_MAX_BYTES:
         svg = None
