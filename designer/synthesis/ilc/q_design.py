@@ -12,6 +12,7 @@ checked).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
@@ -66,6 +67,41 @@ def _candidates(ts_s: float, max_pairs: int, n_grid: int) -> Iterator[tuple[floa
             yield tuple(fa + (np.arange(n) + 0.5) / n * (nyq - fa))
 
 
+@functools.lru_cache(maxsize=8)
+def _candidate_table(ts_s: float, max_pairs: int, n_grid: int) -> tuple[tuple[tuple[float, ...], float], ...]:
+    """``(betas, bandwidth [Hz])`` of every candidate of :func:`_candidates`, in its order.
+
+    A fixed table of the filter family (a function of the sample time and
+    the grid alone, nothing of a design or a run): every search on the same
+    grid reads it instead of bisecting each candidate's bandwidth again.
+    """
+    out = []
+    for fz in _candidates(ts_s, max_pairs, n_grid):
+        betas = tuple(float(np.cos(2 * np.pi * x * ts_s)) for x in fz)
+        out.append((betas, q_bandwidth_hz(betas, ts_s)))
+    return tuple(out)
+
+
+class _QGrid:
+    """:func:`~designer.synthesis.ilc.filters.q_ilc_response` on one fixed grid, its cosines computed once.
+
+    The response is the closed form's product in the same order on the same
+    ``cos(w / 2)^2`` and ``cos(w)``, so it is bitwise ``q_ilc_response(betas, f_hz, ts_s)``.
+    """
+
+    def __init__(self, f_hz: np.ndarray, ts_s: float) -> None:
+        w = 2 * np.pi * np.asarray(f_hz, float) * ts_s
+        self._c2 = np.cos(w / 2) ** 2
+        self._cw = np.cos(w)
+
+    def response(self, betas: tuple[float, ...]) -> np.ndarray:
+        """``Q_ILC`` of ``betas`` on the grid."""
+        q = self._c2
+        for b in betas:
+            q = q * ((self._cw - b) / (1 - b)) ** 2
+        return q
+
+
 def no_q_message(max_pairs: int, n_cases: int, margin: float, growth_tolerance: float) -> str:
     """Why :func:`widest_certified_q` found no ``Q_ILC`` (the message of the design's error).
 
@@ -113,20 +149,18 @@ def widest_certified_q(l_fn: Callable[[np.ndarray], np.ndarray], cases: CaseResp
     QDesign or None
         ``None`` if no candidate certifies every case.
     """
-    lts = [(pair[0], l_fn(pair[0]) * pair[1]) for pair in cases.values() if pair is not None]
+    grids = [(_QGrid(pair[0], ts_s), l_fn(pair[0]) * pair[1]) for pair in cases.values() if pair is not None]
 
     def feasible(betas: tuple[float, ...]) -> bool:
-        for f, lt in lts:
-            r, m, _, _ = rho_and_margin(q_ilc_response(betas, f, ts_s), lt)
+        for grid, lt in grids:
+            r, m, _, _ = rho_and_margin(grid.response(betas), lt)
             if r > 1 + growth_tolerance + 1e-12 or m < margin:
                 return False
         return True
 
     best, count = None, 0
-    for fz in _candidates(ts_s, max_pairs, n_grid):
-        betas = tuple(float(np.cos(2 * np.pi * x * ts_s)) for x in fz)
+    for betas, bw in _candidate_table(float(ts_s), int(max_pairs), int(n_grid)):
         count += 1
-        bw = q_bandwidth_hz(betas, ts_s)
         if best is not None and bw <= best[0]:
             continue
         if feasible(betas):
