@@ -224,13 +224,12 @@ def truncation_bounds(fixed: FixedSos, n_samples: int) -> list[float]:
     imp = np.zeros(int(n_samples))
     imp[0] = 1.0
     sums = [[0.0] * n_sec for _ in range(n_sec)]  # sums[j][k]: l1 of 1/A_j through stages j+1..k
-    # Row j of ``g`` is the response of 1/A_j through the stages after j so far: stage k filters rows 0..k-1 in
-    # one sosfilt call (scipy runs the same per-row recursion on each row of a 2-D input, so each row is
-    # bitwise its own 1-D call) instead of one call per row.
+    # Row j of ``g`` is the response of 1/A_j through the stages after j so far; stage k filters
+    # rows 0..k-1 together (:func:`_section_filter`, bitwise sosfilt of each row alone).
     g = np.empty((n_sec, imp.size))
     for k in range(n_sec):
         if k > 0:
-            g[:k] = sig.sosfilt(np.array(sec[k:k + 1]), g[:k], axis=-1)
+            _section_filter()(np.ascontiguousarray(sec[k], dtype=float), g, k)
         g[k] = sig.lfilter([1.0], sec[k, 3:], imp)
         for j in range(k + 1):
             sums[j][k] = float(np.sum(np.abs(g[j])))
@@ -242,3 +241,38 @@ def truncation_bounds(fixed: FixedSos, n_samples: int) -> list[float]:
             total += sums[j][k]
         out.append(total * lsb)
     return out
+
+
+_SECTION_FILTER = None
+
+
+def _section_filter():
+    """Compile (once per process; cached on disk) one second-order section run over several signals at once.
+
+    ``kernel(section, g, n_rows)`` filters the signals ``g[:n_rows]`` (time
+    along each row) in place from zero state with the section
+    ``[b0, b1, b2, 1, a1, a2]``, in the operations and order of scipy's
+    ``sosfilt`` (transposed direct form II), so each row is bitwise
+    ``sosfilt(section, row)``; the rows' recursions are independent and run
+    side by side, sample by sample.
+    """
+    global _SECTION_FILTER
+    if _SECTION_FILTER is not None:
+        return _SECTION_FILTER
+    from numba import njit
+
+    @njit(cache=True, fastmath=False, nogil=True)
+    def kernel(section, g, n_rows):
+        b0, b1, b2, a1, a2 = section[0], section[1], section[2], section[4], section[5]
+        z0 = np.zeros(n_rows)
+        z1 = np.zeros(n_rows)
+        for n in range(g.shape[1]):
+            for i in range(n_rows):
+                x_cur = g[i, n]
+                x_new = b0 * x_cur + z0[i]
+                z0[i] = b1 * x_cur - a1 * x_new + z1[i]
+                z1[i] = b2 * x_cur - a2 * x_new
+                g[i, n] = x_new
+
+    _SECTION_FILTER = kernel
+    return kernel
