@@ -34,6 +34,9 @@ if TYPE_CHECKING:
 
 __all__ = ["Fir", "Noncausal", "apply_with_preview", "CausalFilter"]
 
+#: Grids whose response one :class:`Fir` keeps (:meth:`Fir.freqresp`); the memo starts over beyond it.
+_RESPONSE_MEMO_MAX = 64
+
 
 class CausalFilter(Protocol):
     """A causal filter that runs over a record from zero state (:class:`~designer.lti.sos.Sos`, :class:`Fir`)."""
@@ -89,9 +92,28 @@ class Fir:
             Frequencies [Hz] (at most Nyquist).
         """
         f = check_f_hz(f_hz, self.ts_s)
-        w = 2 * np.pi * f * self.ts_s
-        k = np.arange(self.taps.size) - self.preview_samples
-        return np.exp(-1j * np.outer(w, k)) @ self.taps
+        # The taps are read-only, so a response found once holds for the filter's lifetime: a design
+        # certified, plotted and re-certified on the same case grids evaluates each grid once.
+        memo = self.__dict__.get("_responses")
+        if memo is None:
+            memo = {}
+            object.__setattr__(self, "_responses", memo)
+        key = f.tobytes()
+        h = memo.get(key)
+        if h is None:
+            w = 2 * np.pi * f * self.ts_s
+            k = np.arange(self.taps.size) - self.preview_samples
+            h = np.exp(-1j * np.outer(w, k)) @ self.taps
+            if len(memo) >= _RESPONSE_MEMO_MAX:
+                memo.clear()
+            memo[key] = h
+        return h.copy()
+
+    def __getstate__(self) -> dict:
+        """Pickled without the memo of responses (:meth:`freqresp`): a copy starts with an empty one."""
+        state = dict(self.__dict__)
+        state.pop("_responses", None)
+        return state
 
     def dcgain(self) -> float:
         """Sum of the taps."""
