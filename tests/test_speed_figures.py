@@ -59,3 +59,38 @@ def test_savefig_draws_once(monkeypatch):
     monkeypatch.setattr(MplFigure, "draw", counting_draw)
     F.to_block(_figure(), "x", "caption")
     assert len(draws) == 1
+
+
+def _decimate_reference(x, *ys, n_bins=600, log=False):
+    """The thinning as it was: per bin, ``argmax`` and ``argmin`` of each split-off run."""
+    x = np.asarray(x)
+    if x.size <= 3 * n_bins:
+        return (x, *(np.asarray(y) for y in ys))
+    xs = np.log(np.maximum(x, np.finfo(float).tiny)) if log else x.astype(float)
+    edges = np.linspace(xs[0], xs[-1], n_bins + 1)
+    b = np.clip(np.searchsorted(edges, xs, side="right") - 1, 0, n_bins - 1)
+    starts = np.flatnonzero(np.r_[True, b[1:] != b[:-1]])
+    keep = [starts]
+    for y in ys:
+        v = np.abs(y) if np.iscomplexobj(y) else np.asarray(y, float)
+        v = np.where(np.isfinite(v), v, 0.0)
+        keep.append(starts + np.array([np.argmax(s) for s in np.split(v, starts[1:])], dtype=int))
+        keep.append(starts + np.array([np.argmin(s) for s in np.split(v, starts[1:])], dtype=int))
+    idx = np.unique(np.concatenate(keep + [np.array([x.size - 1])]))
+    return (x[idx], *(np.asarray(y)[idx] for y in ys))
+
+
+def test_decimate_keeps_the_samples_of_the_per_bin_search():
+    rng = np.random.default_rng(1)
+    for n in (1500, 5000, 26400):
+        x = np.geomspace(1.0, 13200.0, n)
+        y = rng.standard_normal(n)
+        y[::7] = np.nan
+        ties = np.round(rng.standard_normal(n), 1) + 1j * np.round(rng.standard_normal(n), 1)
+        spikes = np.zeros(n)
+        spikes[100] = np.inf
+        for log in (False, True):
+            for n_bins in (300, 600):
+                got = F.decimate(x, y, ties, spikes, n_bins=n_bins, log=log)
+                want = _decimate_reference(x, y, ties, spikes, n_bins=n_bins, log=log)
+                assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(got, want))

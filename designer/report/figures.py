@@ -129,10 +129,21 @@ def decimate(x: np.ndarray, *ys: np.ndarray, n_bins: int = 600, log: bool = Fals
     for y in ys:
         v = np.abs(y) if np.iscomplexobj(y) else np.asarray(y, float)
         v = np.where(np.isfinite(v), v, 0.0)
-        keep.append(starts + np.array([np.argmax(s) for s in np.split(v, starts[1:])], dtype=int))
-        keep.append(starts + np.array([np.argmin(s) for s in np.split(v, starts[1:])], dtype=int))
+        keep.append(_first_where(v, np.maximum.reduceat(v, starts), starts))
+        keep.append(_first_where(v, np.minimum.reduceat(v, starts), starts))
     idx = np.unique(np.concatenate(keep + [np.array([x.size - 1])]))
     return (x[idx], *(np.asarray(y)[idx] for y in ys))
+
+
+def _first_where(v: np.ndarray, extreme: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Per run ``v[starts[b]:starts[b + 1]]``, the index of its first sample equal to ``extreme[b]``.
+
+    With ``extreme`` the run's maximum (minimum) this is ``argmax`` (``argmin``) of each run, as
+    numpy's takes the first of equal values, found for all runs at once.
+    """
+    lengths = np.diff(np.r_[starts, v.size])
+    idx = np.where(v == np.repeat(extreme, lengths), np.arange(v.size), v.size)
+    return np.minimum.reduceat(idx, starts)
 
 
 _MATHTEXT_CACHE_MAX = 4096
