@@ -209,7 +209,10 @@ def limit_diagnosis(problem: NoilcProblem, e_1: np.ndarray, u_1: np.ndarray, i_1
                   first_within_limits=within, first_l2_tp=float(np.linalg.norm(target)),
                   exceed_ranges_s=sample_ranges(exceed, ts_s, gap_samples), exceed_phases=_phase_shares(exceed, phases))
     try:
-        up = StructuredNoilc(smallest).update(e_1, u_1, {"i": i_1})
+        # Straight to the interior point: this QP's unconstrained minimiser (change weight ~0, no input
+        # weight) is the model's inverse, far outside the limits, a poor start for active-set rounds from
+        # its violations; when they fail, their factorisations are spent before the same interior point.
+        up = StructuredNoilc(smallest, method="ipm").update(e_1, u_1, {"i": i_1})
     except (SolverError, InfeasibleDesignError) as exc:
         return LimitDiagnosis(min_error_l2_tp=None, status=str(exc)[:200], **common)
     e_min = target - smallest.apply(up.du)[:, 0]
