@@ -49,7 +49,7 @@ from designer.lti.statespace import StateSpace
 from designer.synthesis.ilc.noilc.modal import modal_form
 
 __all__ = ["CaseGrid", "ContractionCertificate", "LoopResponse", "case_grid", "refine_peaks", "contraction_factor",
-           "required_input_weight", "lifted_contraction"]
+           "required_input_weight", "input_weight_from_products", "lifted_contraction"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -222,7 +222,26 @@ def required_input_weight(grid: CaseGrid, f2: np.ndarray, change_weight: float, 
     bound : float
         Required largest ``phi_c`` (``1 - margin``).
     """
-    need = np.abs(grid.mismatch * f2 + change_weight) / bound - grid.gain * f2 - change_weight
+    return input_weight_from_products(grid.mismatch * f2, grid.gain * f2, change_weight, bound)
+
+
+def input_weight_from_products(mismatch_f2: np.ndarray, gain_f2: np.ndarray, change_weight: float,
+                               bound: float) -> float:
+    """:func:`required_input_weight` from the grid's ``m |F|^2`` and ``g |F|^2`` (a search that meets one
+    filter with many ``Ws`` forms them once).
+
+    Parameters
+    ----------
+    mismatch_f2 : ndarray of complex
+        ``m |F|^2`` on the grid (:attr:`CaseGrid.mismatch` times ``|F|^2``).
+    gain_f2 : ndarray
+        ``g |F|^2`` (:attr:`CaseGrid.gain` times ``|F|^2``).
+    change_weight : float
+        ``Ws``.
+    bound : float
+        Required largest ``phi_c`` (``1 - margin``).
+    """
+    need = np.abs(mismatch_f2 + change_weight) / bound - gain_f2 - change_weight
     return float(max(0.0, need.max(), change_weight * (1.0 - bound) / bound))
 
 

@@ -38,8 +38,8 @@ from designer.errors import InfeasibleDesignError, SpecError
 from designer.lti._common import frozen_array
 from designer.lti.statespace import StateSpace
 from designer.synthesis.ilc.noilc.contraction import (CaseGrid, ContractionCertificate, LoopResponse, case_grid,
-                                                      contraction_factor, lifted_contraction, refine_peaks,
-                                                      required_input_weight)
+                                                      contraction_factor, input_weight_from_products,
+                                                      lifted_contraction, refine_peaks, required_input_weight)
 from designer.synthesis.ilc.noilc.spec import NoilcSpec, RobustNoilcSpec
 
 __all__ = ["RobustNoilcDesign", "robust_noilc_design", "butterworth_gain2"]
@@ -175,24 +175,37 @@ class _Search:
     def _f2(self, t: np.ndarray, fc: float, order: int) -> np.ndarray:
         return 1.0 / (1.0 + (t / np.tan(np.pi * fc * self.ts)) ** (2 * order))
 
-    def weights(self, order: int, log_ws: float, log_fc: float) -> tuple[float, float, float]:
-        """``(Ws, f_c, Wr)`` of a point, ``Wr`` the smallest that certifies every case on the design grids."""
-        ws, fc = 10.0 ** log_ws, 10.0 ** log_fc
-        return ws, fc, required_input_weight(self.grid, self._f2(self.t_grid, fc, order), ws, self.bound)
+    def _shaped(self, fc: float, order: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(m |F|^2, g |F|^2)`` on the design grids and ``|F|^2`` on the prediction's bins, of one cutoff."""
+        f2 = self._f2(self.t_grid, fc, order)
+        return self.grid.mismatch * f2, self.grid.gain * f2, self._f2(self.t_pred, fc, order)
 
-    def cost(self, order: int, x: np.ndarray) -> float:
+    def weights(self, order: int, log_ws: float, log_fc: float,
+                shaped: tuple[np.ndarray, ...] | None = None) -> tuple[float, float, float]:
+        """``(Ws, f_c, Wr)`` of a point, ``Wr`` the smallest that certifies every case on the design grids
+        (``shaped``: :meth:`_shaped` of its cutoff if known)."""
+        ws, fc = 10.0 ** log_ws, 10.0 ** log_fc
+        mf2, gf2, _ = self._shaped(fc, order) if shaped is None else shaped
+        return ws, fc, input_weight_from_products(mf2, gf2, ws, self.bound)
+
+    def cost(self, order: int, x: np.ndarray, shaped: tuple[np.ndarray, ...] | None = None) -> float:
         """Predicted nominal l2 after ``design_trials`` updates (inf outside the search box)."""
         if np.any(x < self.lo) or np.any(x > self.hi):
             return np.inf
         self.evaluations += 1
-        ws, fc, wr = self.weights(order, *x)
-        return float(self.pred.l2(self._f2(self.t_pred, fc, order), ws, wr, self.updates)[0])
+        shaped = self._shaped(10.0 ** x[1], order) if shaped is None else shaped
+        ws, fc, wr = self.weights(order, *x, shaped=shaped)
+        return float(self.pred.l2(shaped[2], ws, wr, self.updates)[0])
 
     def best(self, order: int) -> tuple[float, np.ndarray]:
-        """Grid over ``(log Ws, log f_c)``, then Nelder-Mead from its best point: ``(cost, x)``."""
+        """Grid over ``(log Ws, log f_c)``, then Nelder-Mead from its best point: ``(cost, x)``.
+
+        On the grid every cutoff meets every ``Ws``: its ``|F|^2`` terms are computed once per cutoff.
+        """
         lws = np.linspace(self.lo[0], self.hi[0], _GRID_WS)
         lfc = np.linspace(self.lo[1], self.hi[1], _GRID_FC)
-        vals = np.array([[self.cost(order, np.array([a, b])) for b in lfc] for a in lws])
+        shaped = [self._shaped(10.0 ** b, order) for b in lfc]
+        vals = np.array([[self.cost(order, np.array([a, b]), shaped[k]) for k, b in enumerate(lfc)] for a in lws])
         i, k = np.unravel_index(np.argmin(vals), vals.shape)
         x0 = np.array([lws[i], lfc[k]])
         step = np.array([lws[1] - lws[0], lfc[1] - lfc[0]])
