@@ -18,6 +18,7 @@ sample is close to one multiply-add per non-zero, the physical limit
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -185,6 +186,22 @@ class LoopSimulator:
         self._cc = np.ascontiguousarray(k.c)
         self._dc_r = np.ascontiguousarray(k.d[:, 0])
         self._dc_m = np.ascontiguousarray(k.d[:, 1])
+
+    @property
+    def fingerprint(self) -> str:
+        """Digest of the kernel's matrices, limit and monitored outputs (found once).
+
+        Two simulators with the same fingerprint give the same response to the
+        same signals, bit for bit.
+        """
+        fp = self.__dict__.get("_fingerprint")
+        if fp is None:
+            digest = hashlib.sha1(repr((self.i_max_a, self.monitor)).encode())
+            for x in (*self._ap, self._bp, self._bw, *self._cp, *self._ac, self._bc_r, self._bc_m, self._cc,
+                      self._dc_r, self._dc_m):
+                digest.update(np.ascontiguousarray(x).tobytes())
+            fp = self._fingerprint = digest.hexdigest()
+        return fp
 
     @property
     def nnz_per_sample(self) -> int:

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Hashable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import Any
 
@@ -159,13 +159,13 @@ class TrialSetup:
         rro_scale : float
             Multiplies ``nu``.
         sim : LoopSimulator, optional
-            Another loop run with the same pre-roll (default: :attr:`sim`, memoised).
+            Another loop run with the same pre-roll (default: :attr:`sim`); memoised per loop
+            (:attr:`LoopSimulator.fingerprint`).
         """
         if self.preroll_samples <= 0 or rro_scale == 0:
             return None
-        if sim is not None and sim is not self.sim:
-            return self._settle(sim, rro_scale)
-        return self.cache.get(("x0", float(rro_scale)), lambda: self._settle(self.sim, rro_scale))
+        loop = self.sim if sim is None else sim
+        return self.cache.get(("x0", loop.fingerprint, float(rro_scale)), lambda: self._settle(loop, rro_scale))
 
     def model_initial_state(self, rro_scale: float = 1.0) -> np.ndarray | None:
         """The plant model's state at the trial start: the model loop after the same pre-roll (``None``: rest).
@@ -181,13 +181,44 @@ class TrialSetup:
         """
         if self.preroll_samples <= 0 or rro_scale == 0:
             return None
-        return self.cache.get(("x0_model", float(rro_scale)), lambda: self._settle(self.model_sim, rro_scale))[0]
+        return self.initial_state(rro_scale, self.model_sim)[0]
 
     def _settle(self, loop: LoopSimulator, rro_scale: float) -> tuple[np.ndarray, np.ndarray]:
         """``loop``'s state after the pre-roll: track following the end of ``rro_scale nu`` at rest."""
         nu = self.repeatable_disturbance().nu_track
         p = min(self.preroll_samples, nu.size)
         return loop.settle(rro_scale * nu[nu.size - p:])
+
+    def first_trial(self, sim: LoopSimulator, rro_scale: float = 1.0, nonrepeatable: bool = True,
+                    trial_offset: int = 0) -> TrialSignals:
+        """The first trial of a run (input ``u_1`` from the run's initial state), simulated once per setup.
+
+        Every run that starts with ``u_1`` on the same loop with the same
+        disturbances (one realisation index, one ``nu`` scale) has this first
+        trial, whatever its law: the comparison's variants, the chapter-5
+        methods. The loop is told by :attr:`LoopSimulator.fingerprint`; the
+        errors are the caller's own copies.
+
+        Parameters
+        ----------
+        sim : LoopSimulator
+            The run's loop.
+        rro_scale : float
+            Multiplies ``nu``.
+        nonrepeatable : bool
+            Include ``w``, ``eta``, ``n``.
+        trial_offset : int
+            Realisation index of the first trial (with ``nonrepeatable``).
+        """
+        dist_key = ("trial", int(trial_offset)) if nonrepeatable else ("repeatable",)
+        key = ("first", sim.fingerprint, dist_key, float(rro_scale))
+
+        def build() -> TrialSignals:
+            dist = self.trial_disturbance(int(trial_offset)) if nonrepeatable else self.repeatable_disturbance()
+            return simulate_trial(sim, self.y_d_track, self.u1_track, dist, rro_scale, nonrepeatable,
+                                  self.initial_state(rro_scale, sim))
+        ts = self.cache.get(key, build)
+        return replace(ts, d_track=ts.d_track.copy(), e_true_tp=ts.e_true_tp.copy(), e_meas_tp=ts.e_meas_tp.copy())
 
     def tu(self, x: np.ndarray) -> np.ndarray:
         """Model ``T_u x`` (loop input to position).
@@ -420,10 +451,14 @@ def run_trials(setup: TrialSetup, law: UpdateLaw, n_trials: int, *, rro_scale: f
     u = np.array(setup.u1_track, float)
     log = _Log(setup.writing_mask, keep_stack)
     status, message = "ok", ""
-    x0 = setup.initial_state(rro_scale, sim)
+    x0 = None
     for j in range(n_trials):
-        dist = setup.trial_disturbance(trial_offset + j) if nonrepeatable else setup.repeatable_disturbance()
-        ts = simulate_trial(sim, yd, u, dist, rro_scale, nonrepeatable, x0)
+        if j == 0:
+            ts = setup.first_trial(sim, rro_scale, nonrepeatable, trial_offset)
+            x0 = setup.initial_state(rro_scale, sim) if n_trials > 1 else None
+        else:
+            dist = setup.trial_disturbance(trial_offset + j) if nonrepeatable else setup.repeatable_disturbance()
+            ts = simulate_trial(sim, yd, u, dist, rro_scale, nonrepeatable, x0)
         log.trial(j, ts)
         if progress is not None:
             progress.advance()
