@@ -14,7 +14,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from types import MappingProxyType
 
 from designer.simulation.engine import LoopSimulator
@@ -127,7 +127,6 @@ def ilc_study(setup: TrialSetup, design: IlcDesign, spec: IlcSpec, *, progress: 
     alts = {m: None if d is None else run_trials(setup, ZpetIlcLaw(learning=d.learning, q=d.q), n_alt, **det_kw)
             for m, d in design.alternatives.items()}
     n_case = min(spec.trials, CASE_TRIALS)
-    cases = {cid: run_trials(replace(setup, sim=sim), deployed, n_case, **det_kw)
-             for cid, sim in (case_sims or {}).items()}
+    cases = {cid: run_trials(setup, deployed, n_case, sim=sim, **det_kw) for cid, sim in (case_sims or {}).items()}
     return IlcStudy(theorem41=th, deterministic=det, deterministic_deployed=det_dep, noisy=noisy, boost=boost,
                     no_learning_boost=none_boost, alternatives=alts, n_alternative_trials=n_alt, cases=cases)
