@@ -26,7 +26,7 @@ from designer.errors import SpecError
 from designer.export.records import FixedFir, FixedSos
 
 __all__ = ["to_fixed", "from_fixed", "df1_stages", "df1_filter", "fir_filter_fixed", "truncation_bound",
-           "truncation_bounds"]
+           "truncation_bounds", "cascade_outputs"]
 
 
 def _wrap(v: int, bits: int) -> int:
@@ -275,4 +275,55 @@ def _section_filter():
                 g[i, n] = x_new
 
     _SECTION_FILTER = kernel
+    return kernel
+
+
+def cascade_outputs(sections: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Every stage output of a float64 cascade for the input ``x``, from zero state, shape ``(n_sections, N)``.
+
+    Row ``k`` is bitwise ``sosfilt`` of section ``k`` applied to row ``k - 1``
+    (row ``-1`` being ``x``): each stage runs scipy's recursion on its own
+    input in order, the stages advanced together sample by sample in one pass.
+
+    Parameters
+    ----------
+    sections : numpy.ndarray, shape (n, 6)
+        Rows ``[b0, b1, b2, 1, a1, a2]``.
+    x : numpy.ndarray
+        Input record.
+    """
+    sec = np.ascontiguousarray(sections, dtype=float)
+    x = np.ascontiguousarray(x, dtype=float)
+    if sec.ndim != 2 or sec.shape[1] != 6 or np.any(sec[:, 3] != 1.0):
+        raise SpecError("cascade_outputs needs sections [b0, b1, b2, 1, a1, a2]")
+    out = np.empty((sec.shape[0], x.size))
+    _cascade_kernel()(sec, x, out)
+    return out
+
+
+_CASCADE_KERNEL = None
+
+
+def _cascade_kernel():
+    """Compile (once per process; cached on disk) the one-pass cascade of :func:`cascade_outputs`."""
+    global _CASCADE_KERNEL
+    if _CASCADE_KERNEL is not None:
+        return _CASCADE_KERNEL
+    from numba import njit
+
+    @njit(cache=True, fastmath=False, nogil=True)
+    def kernel(sec, x, out):
+        n_sec = sec.shape[0]
+        z0 = np.zeros(n_sec)
+        z1 = np.zeros(n_sec)
+        for n in range(x.shape[0]):
+            x_cur = x[n]
+            for s in range(n_sec):
+                x_new = sec[s, 0] * x_cur + z0[s]
+                z0[s] = sec[s, 1] * x_cur - sec[s, 4] * x_new + z1[s]
+                z1[s] = sec[s, 2] * x_cur - sec[s, 5] * x_new
+                out[s, n] = x_new
+                x_cur = x_new
+
+    _CASCADE_KERNEL = kernel
     return kernel

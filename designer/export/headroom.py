@@ -33,10 +33,8 @@ from dataclasses import dataclass, field
 from typing import Mapping
 
 import numpy as np
-import scipy.signal as sig
-
-from designer.export.fixedpoint import (df1_stages, fir_filter_fixed, from_fixed, to_fixed, truncation_bound,
-                                        truncation_bounds)
+from designer.export.fixedpoint import (cascade_outputs, df1_stages, fir_filter_fixed, from_fixed, to_fixed,
+                                        truncation_bound, truncation_bounds)
 from designer.export.forms import firmware_sos, response_errors
 from designer.export.quantize import quantize_fir, quantize_sos
 from designer.export.records import FixedFir, FixedSos, QuantizedFilter, section_pole_radius
@@ -165,12 +163,9 @@ def _partial_l1(sections: np.ndarray, n: int) -> tuple[list[float], list[np.ndar
     """l1 norms and impulse responses from the input to every stage output (float64)."""
     h = np.zeros(n)
     h[0] = 1.0
-    norms, resp = [], []
-    for row in sections:
-        h = sig.sosfilt(np.array(row, dtype=float).reshape(1, 6), h)
-        norms.append(float(np.sum(np.abs(h))))
-        resp.append(h)
-    return norms, resp
+    stages = cascade_outputs(np.asarray(sections, float).reshape(-1, 6), h)
+    resp = list(stages)
+    return [float(np.sum(np.abs(r))) for r in resp], resp
 
 
 def _exponent(bound: float) -> int:
