@@ -9,7 +9,7 @@ report section :mod:`designer.report.sections.ilc`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -23,19 +23,20 @@ from designer.report.sections import ilc as section
 from designer.simulation.engine import LoopSimulator
 from designer.simulation.ilc_study import IlcStudy, ilc_study, study_trials
 from designer.simulation.trials import TrialSetup
-from designer.synthesis.ilc.bound import LearningBound, learning_bound
+from designer.synthesis.ilc.bound import LearningBound, learning_bound, margin_tradeoff
 from designer.synthesis.ilc.certificate import CaseResponses, ConvergenceCertificate
 from designer.synthesis.ilc.design import IlcDesign, IlcFilters, design_ilc
 from designer.synthesis.ilc.loops import IlcLoops, ilc_loops
 from designer.synthesis.ilc.q_design import QDesign
 from designer.synthesis.ilc.spec import IlcSpec
+from designer.synthesis.ilc.verify_grid import verification_cases
 
 NAME = "ilc"
 TITLE = "Iterative learning control for multiple spirals"
 REQUIRES: tuple[str, ...] = ("plant", "dob", "trajectory", "disturbances", "spiral")
 
-#: Learning models of the learning-filter table's nominal-plant designs (with ``robust_fit`` deployed, the
-#: cone program's ``robust_fir`` design over the plant cases too).
+#: Learning models of the learning-filter table's nominal-plant designs (with ``robust_fit`` deployed and
+#: ``[ilc] compare_robust_fir``, the cone program's ``robust_fir`` design over the plant cases too).
 ALTERNATIVE_MODELS = ("full", "nominal")
 
 _LEARNING_RECORD = {
@@ -45,8 +46,9 @@ _LEARNING_RECORD = {
     "robust_fir": "learning filter L = FIR chosen with Q_ILC by a second-order cone program over every stable plant "
                   "case (eq. 4.9; finite preview, runs in the header)",
     "robust_fit": "learning filter L = long noncausal FIR fitted by least squares to the learning bound's optimal "
-                  "F = Q L over every stable plant case and scaled into the certificate of eq. 4.9 (Q_ILC = 1; "
-                  "applied offline between trials to the recorded error, with its preview)",
+                  "F = Q L over every stable plant case, scaled into the certificate of eq. 4.9 and corrected by a "
+                  "short FIR chosen by a cone program that holds eq. 4.9 on the design and 10x denser grids "
+                  "(Q_ILC = 1; applied offline between trials to the recorded error, with its preview)",
 }
 
 
@@ -115,9 +117,13 @@ def _bound(spec: IlcSpec, loops: IlcLoops, design: IlcDesign, study: IlcStudy) -
     def deployed_fn(f_hz: np.ndarray) -> np.ndarray:
         return dep.q_response(f_hz) * dep.learning.freqresp(f_hz)
 
-    return learning_bound(loops.cases, errors, loops.ts_s, margin=spec.convergence_margin,
-                          growth_tolerance=spec.growth_tolerance, trials=min(4, spec.trials - 1),
-                          deployed_fn=deployed_fn)
+    trials = min(4, spec.trials - 1)
+    bound = learning_bound(loops.cases, errors, loops.ts_s, margin=spec.convergence_margin,
+                           growth_tolerance=spec.growth_tolerance, trials=trials, deployed_fn=deployed_fn)
+    if not spec.bound_margins:
+        return bound
+    return replace(bound, tradeoff=margin_tradeoff(loops.cases, errors, loops.ts_s, margins=spec.bound_margins,
+                                                   growth_tolerance=spec.growth_tolerance, trials=trials))
 
 
 def run(ctx: RunContext) -> StageOutput:
@@ -133,9 +139,13 @@ def run(ctx: RunContext) -> StageOutput:
     loops = ilc_loops(pss, ctrl.ss(), [(cid, d.ss) for cid, d in case_models],
                       feedforward_zpet=sp.zpet_shaped.zpet)
     ctx.progress.step(f"ILC design ({spec.learning_model} learning model, Q_ILC, convergence certificate)")
-    alternatives = ALTERNATIVE_MODELS + (("robust_fir",) if spec.learning_model == "robust_fit" else ())
+    alternatives = ALTERNATIVE_MODELS + (("robust_fir",) if spec.learning_model == "robust_fit"
+                                         and spec.compare_robust_fir else ())
+    # the fitted filter's correction holds eq. 4.9 on the certificate's denser grid too
+    verify = (verification_cases(ctrl.ss(), [(cid, d.ss) for cid, d in case_models])
+              if spec.learning_model == "robust_fit" else None)
     design = design_ilc(spec, loops, zpet_spec=prob.section("zpet"), alternatives=alternatives,
-                        nominal_study=spec.deterministic_design == "nominal")
+                        nominal_study=spec.deterministic_design == "nominal", verify=verify)
     setup = TrialSetup(sim=sp.sim_shaped, y_d_track=tr.pos_track, u1_track=sp.u1_shaped,
                        disturbances=ctx.data("disturbances"), learning=design.learning, q=design.q,
                        model_sim=LoopSimulator(pss, ctrl.ss()),
