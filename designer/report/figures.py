@@ -129,10 +129,21 @@ def decimate(x: np.ndarray, *ys: np.ndarray, n_bins: int = 600, log: bool = Fals
     for y in ys:
         v = np.abs(y) if np.iscomplexobj(y) else np.asarray(y, float)
         v = np.where(np.isfinite(v), v, 0.0)
-        keep.append(starts + np.array([np.argmax(s) for s in np.split(v, starts[1:])], dtype=int))
-        keep.append(starts + np.array([np.argmin(s) for s in np.split(v, starts[1:])], dtype=int))
+        keep.append(_first_where(v, np.maximum.reduceat(v, starts), starts))
+        keep.append(_first_where(v, np.minimum.reduceat(v, starts), starts))
     idx = np.unique(np.concatenate(keep + [np.array([x.size - 1])]))
     return (x[idx], *(np.asarray(y)[idx] for y in ys))
+
+
+def _first_where(v: np.ndarray, extreme: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Per run ``v[starts[b]:starts[b + 1]]``, the index of its first sample equal to ``extreme[b]``.
+
+    With ``extreme`` the run's maximum (minimum) this is ``argmax`` (``argmin``) of each run, as
+    numpy's takes the first of equal values, found for all runs at once.
+    """
+    lengths = np.diff(np.r_[starts, v.size])
+    idx = np.where(v == np.repeat(extreme, lengths), np.arange(v.size), v.size)
+    return np.minimum.reduceat(idx, starts)
 
 
 _MATHTEXT_CACHE_MAX = 4096
@@ -205,6 +216,19 @@ def figure(nrows: int = 1, ncols: int = 1, width_in: float = 7.5, height_in: flo
     return fig, ax
 
 
+def _tight_layout(fig: MplFigure) -> None:
+    """``tight_layout`` once, leaving the figure without a layout engine.
+
+    ``Figure.tight_layout`` leaves a placeholder engine behind, and
+    ``savefig`` draws a figure that has any engine once more (with drawing
+    switched off) before it renders: every tick and text metric computed a
+    second time for a layout that is already fixed. Without the engine the
+    render is the same and the extra pass is not made.
+    """
+    fig.tight_layout()
+    fig.set_layout_engine(None)
+
+
 def to_png(fig: MplFigure, dpi: int = _DPI, layout: bool = True) -> bytes:
     """Render and close ``fig``; PNG metadata stripped so bytes are reproducible.
 
@@ -221,7 +245,7 @@ def to_png(fig: MplFigure, dpi: int = _DPI, layout: bool = True) -> bytes:
 
     buf = io.BytesIO()
     if layout:
-        fig.tight_layout()
+        _tight_layout(fig)
     fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
     plt.close(fig)
     return buf.getvalue()
@@ -270,7 +294,7 @@ def to_block(fig: MplFigure, name: str, caption: str, dpi: int | None = None, ve
     import matplotlib.pyplot as plt
 
     opts = _OPTIONS.get()
-    fig.tight_layout()
+    _tight_layout(fig)
     svg = to_svg(fig) if vector else None
     if svg is not None and len(svg) > SVG_MAX_BYTES:
         svg = None
