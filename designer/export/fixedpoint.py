@@ -26,7 +26,7 @@ from designer.errors import SpecError
 from designer.export.records import FixedFir, FixedSos
 
 __all__ = ["to_fixed", "from_fixed", "df1_stages", "df1_filter", "fir_filter_fixed", "truncation_bound",
-           "truncation_bounds"]
+           "truncation_bounds", "cascade_outputs"]
 
 
 def _wrap(v: int, bits: int) -> int:
@@ -224,12 +224,15 @@ def truncation_bounds(fixed: FixedSos, n_samples: int) -> list[float]:
     imp = np.zeros(int(n_samples))
     imp[0] = 1.0
     sums = [[0.0] * n_sec for _ in range(n_sec)]  # sums[j][k]: l1 of 1/A_j through stages j+1..k
-    for j in range(n_sec):
-        g = sig.lfilter([1.0], sec[j, 3:], imp)
-        sums[j][j] = float(np.sum(np.abs(g)))
-        for k in range(j + 1, n_sec):
-            g = sig.sosfilt(np.array(sec[k:k + 1]), g)
-            sums[j][k] = float(np.sum(np.abs(g)))
+    # Row j of ``g`` is the response of 1/A_j through the stages after j so far; stage k filters
+    # rows 0..k-1 together (:func:`_section_filter`, bitwise sosfilt of each row alone).
+    g = np.empty((n_sec, imp.size))
+    for k in range(n_sec):
+        if k > 0:
+            _section_filter()(np.ascontiguousarray(sec[k], dtype=float), g, k)
+        g[k] = sig.lfilter([1.0], sec[k, 3:], imp)
+        for j in range(k + 1):
+            sums[j][k] = float(np.sum(np.abs(g[j])))
     lsb = 2.0 ** -(fixed.word_length_bits - 1)
     out = []
     for k in range(n_sec):
@@ -238,3 +241,89 @@ def truncation_bounds(fixed: FixedSos, n_samples: int) -> list[float]:
             total += sums[j][k]
         out.append(total * lsb)
     return out
+
+
+_SECTION_FILTER = None
+
+
+def _section_filter():
+    """Compile (once per process; cached on disk) one second-order section run over several signals at once.
+
+    ``kernel(section, g, n_rows)`` filters the signals ``g[:n_rows]`` (time
+    along each row) in place from zero state with the section
+    ``[b0, b1, b2, 1, a1, a2]``, in the operations and order of scipy's
+    ``sosfilt`` (transposed direct form II), so each row is bitwise
+    ``sosfilt(section, row)``; the rows' recursions are independent and run
+    side by side, sample by sample.
+    """
+    global _SECTION_FILTER
+    if _SECTION_FILTER is not None:
+        return _SECTION_FILTER
+    from numba import njit
+
+    @njit(cache=True, fastmath=False, nogil=True)
+    def kernel(section, g, n_rows):
+        b0, b1, b2, a1, a2 = section[0], section[1], section[2], section[4], section[5]
+        z0 = np.zeros(n_rows)
+        z1 = np.zeros(n_rows)
+        for n in range(g.shape[1]):
+            for i in range(n_rows):
+                x_cur = g[i, n]
+                x_new = b0 * x_cur + z0[i]
+                z0[i] = b1 * x_cur - a1 * x_new + z1[i]
+                z1[i] = b2 * x_cur - a2 * x_new
+                g[i, n] = x_new
+
+    _SECTION_FILTER = kernel
+    return kernel
+
+
+def cascade_outputs(sections: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Every stage output of a float64 cascade for the input ``x``, from zero state, shape ``(n_sections, N)``.
+
+    Row ``k`` is bitwise ``sosfilt`` of section ``k`` applied to row ``k - 1``
+    (row ``-1`` being ``x``): each stage runs scipy's recursion on its own
+    input in order, the stages advanced together sample by sample in one pass.
+
+    Parameters
+    ----------
+    sections : numpy.ndarray, shape (n, 6)
+        Rows ``[b0, b1, b2, 1, a1, a2]``.
+    x : numpy.ndarray
+        Input record.
+    """
+    sec = np.ascontiguousarray(sections, dtype=float)
+    x = np.ascontiguousarray(x, dtype=float)
+    if sec.ndim != 2 or sec.shape[1] != 6 or np.any(sec[:, 3] != 1.0):
+        raise SpecError("cascade_outputs needs sections [b0, b1, b2, 1, a1, a2]")
+    out = np.empty((sec.shape[0], x.size))
+    _cascade_kernel()(sec, x, out)
+    return out
+
+
+_CASCADE_KERNEL = None
+
+
+def _cascade_kernel():
+    """Compile (once per process; cached on disk) the one-pass cascade of :func:`cascade_outputs`."""
+    global _CASCADE_KERNEL
+    if _CASCADE_KERNEL is not None:
+        return _CASCADE_KERNEL
+    from numba import njit
+
+    @njit(cache=True, fastmath=False, nogil=True)
+    def kernel(sec, x, out):
+        n_sec = sec.shape[0]
+        z0 = np.zeros(n_sec)
+        z1 = np.zeros(n_sec)
+        for n in range(x.shape[0]):
+            x_cur = x[n]
+            for s in range(n_sec):
+                x_new = sec[s, 0] * x_cur + z0[s]
+                z0[s] = sec[s, 1] * x_cur - sec[s, 4] * x_new + z1[s]
+                z1[s] = sec[s, 2] * x_cur - sec[s, 5] * x_new
+                out[s, n] = x_new
+                x_cur = x_new
+
+    _CASCADE_KERNEL = kernel
+    return kernel

@@ -14,6 +14,16 @@ closed-loop poles and margins of every case
 (:func:`~designer.synthesis.dob.pd.check_loop`). The replica stays in the
 record (``replica``) for the side-by-side with the report.
 
+With ``[dob_joint] deploy_global_target_hz`` and a branch-and-bound design
+certified below it, the global step
+(:func:`~designer.synthesis.dob.joint.global_step.global_step`: differential
+evolution at the target on the local optimum's notch set and its supersets
+by one candidate, seeded with the local optimum) follows; a design it finds
+that is certified at or above the target (the dense grid, its PD under
+``[loop]`` on every case, every closed loop stable) is deployed, the best
+``J`` of those: the target is the cutoff, so such a design replaces the
+branch and bound's design whatever their ``J`` (:func:`_global`).
+
 Every limit's role at the deployed design is computed
 (:mod:`~designer.synthesis.dob.roles`): which DOB limit sets the cutoff, on
 which case and at which frequency, and the tightest ``[loop]`` limit of its PD.
@@ -29,7 +39,7 @@ cannot meet ``[loop]`` gets the smallest relaxation of each limit by bisection.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -41,9 +51,12 @@ from designer.plants.spec import PlantModel
 from designer.synthesis.dob.controller import DobController, nominal_double_integrator
 from designer.synthesis.dob.design import design_loop_pd
 from designer.synthesis.dob.joint.certify import certificate_grid, certify_design
+from designer.synthesis.dob.joint.global_step import global_step
+from designer.synthesis.dob.joint.global_study import design_params
 from designer.synthesis.dob.joint.qfamily import q_family, warped_rad_s
 from designer.synthesis.dob.joint.reach import cutoff_reachable
-from designer.synthesis.dob.joint.robust import joint_problem, robust_optimum
+from designer.synthesis.dob.joint.robust import RobustOptimum, joint_problem, robust_optimum
+from designer.synthesis.dob.joint.search import StructureProblem
 from designer.synthesis.dob.joint.sensitivity import SdobLimit
 from designer.synthesis.dob.joint.spec import DobJointSpec, JointDesign
 from designer.synthesis.dob.margins import dob_sensitivity
@@ -168,6 +181,41 @@ def joint_loop(design: JointDesign, plant: PlantModel, cases: Sequence[tuple[str
     return pd, ctrl, check_loop(ctrl, cases, label, ls, dob_spec)
 
 
+def _global(problem: StructureProblem, opt: RobustOptimum, certified: Callable[[JointDesign], JointDesign],
+            spec: DobJointSpec, plant: PlantModel,
+            cases: Sequence[tuple[str, DiscretePlant]], loop_spec: LoopSpec, dob_spec: DobSpec
+            ) -> tuple[RobustOptimum, tuple[JointDesign, tuple[PdDesign, DobController, LoopCheck]] | None]:
+    """The global step at ``deploy_global_target_hz`` and the design it deploys, if any (module doc).
+
+    The step's candidates get the dense-grid cutoff (``certified``); those certified at or above the
+    target are taken in decreasing ``J`` (ties: the step's order), and the first whose PD meets ``[loop]``
+    on every case with every closed loop stable is deployed. None such: the branch and bound's design
+    stays. The dense grid only lowers a cutoff, so a candidate whose ``J`` on the search grid is at or
+    below a certified one's is not certified (it cannot come first). The step's record joins the
+    search's (``opt.global_step``).
+    """
+    target = spec.deploy_global_target_hz
+    step = global_step(problem, opt.records, opt.best, design_params(problem, opt.best), target,
+                       spec.deploy_global_structures, spec.global_seed, spec.deploy_global_maxiter,
+                       spec.deploy_global_popsize, spec.deploy_global_slack)
+    opt = replace(opt, global_step=step)
+    ok: list[tuple[int, JointDesign]] = []
+    for n, c in sorted(enumerate(step.candidates), key=lambda t: (-t[1].objective, t[0])):
+        if any(c.objective <= k.objective for _, k in ok):
+            continue
+        c = certified(c)
+        if c.q_cutoff_hz >= target:
+            ok.append((n, c))
+    for _, c in sorted(ok, key=lambda t: (-t[1].objective, t[0])):
+        try:
+            loop = joint_loop(c, plant, cases, loop_spec, dob_spec, "deployed")
+        except InfeasibleDesignError:
+            continue
+        if loop[2].n_stable == loop[2].n_total:
+            return replace(opt, deployed_by="global step"), (c, loop)
+    return opt, None
+
+
 def deploy_dob(plant: PlantModel, replica: DobDesign, joint_spec: DobJointSpec, shaping_spec: ShapingSpec,
                dob_spec: DobSpec, loop_spec: LoopSpec) -> DobDesign:
     """The design record with its deployed controller chosen by ``dob_spec.deploy`` (module doc).
@@ -216,14 +264,22 @@ def deploy_dob(plant: PlantModel, replica: DobDesign, joint_spec: DobJointSpec, 
         raise InfeasibleDesignError(_no_design(plant, problem, opt, d, certified, spec, shaping_spec, dob_spec))
     t1 = time.perf_counter()
     ls = _all_cases(loop_spec)
-    try:
-        pd, ctrl, loop = joint_loop(d, plant, cases, loop_spec, dob_spec, "deployed")
-    except InfeasibleDesignError as exc:
-        gsd = d.shaping(ts)[1]
-        gs_sos = to_sos(gsd) if gsd is not None else None
-        q, nominal = d.q(ts), nominal_double_integrator(k0, ts, d.delay_steps)
-        raise InfeasibleDesignError(f"{exc}. {pd_relaxation(plant, cases, q, nominal, gs_sos, ls, dob_spec)}"
-                                    ) from exc
+    found = None
+    if spec.deploy_global_target_hz is not None and d.q_cutoff_hz < spec.deploy_global_target_hz:
+        opt, found = _global(problem, opt, certified, spec, plant, cases, loop_spec, dob_spec)
+        times["global_s"] = time.perf_counter() - t1
+        t1 = time.perf_counter()
+    if found is not None:
+        d, (pd, ctrl, loop) = found
+    else:
+        try:
+            pd, ctrl, loop = joint_loop(d, plant, cases, loop_spec, dob_spec, "deployed")
+        except InfeasibleDesignError as exc:
+            gsd = d.shaping(ts)[1]
+            gs_sos = to_sos(gsd) if gsd is not None else None
+            q, nominal = d.q(ts), nominal_double_integrator(k0, ts, d.delay_steps)
+            raise InfeasibleDesignError(f"{exc}. {pd_relaxation(plant, cases, q, nominal, gs_sos, ls, dob_spec)}"
+                                        ) from exc
     times["pd_s"] = time.perf_counter() - t1
     t2 = time.perf_counter()
     cert = certify_design(d, cases, k0, ts, dense)
