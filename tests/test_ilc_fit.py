@@ -100,5 +100,7 @@ def test_horner_response_matches_the_noncausal_fir():
     rng = np.random.default_rng(5)
     taps = rng.normal(size=251)
     f = np.sort(rng.uniform(0.0, 0.5 / TS, 300))
-    np.testing.assert_allclose(fir_response(taps, 125, f, TS), Noncausal(Fir(taps, TS), 125).freqresp(f),
+    direct = np.exp(-1j * np.outer(2 * np.pi * f * TS, np.arange(taps.size) - 125)) @ taps   # the definition
+    np.testing.assert_allclose(fir_response(taps, 125, f, TS), direct, rtol=0, atol=tol(1e-10) * np.sum(np.abs(taps)))
+    np.testing.assert_allclose(Noncausal(Fir(taps, TS), 125).freqresp(f), direct,
                                rtol=0, atol=tol(1e-10) * np.sum(np.abs(taps)))

@@ -122,7 +122,9 @@ def test_fir_response_is_the_noncausal_fir_response():
     rng = np.random.default_rng(7)
     taps = rng.normal(size=61)
     f = np.sort(rng.uniform(0.0, 0.5 / TS, 200))
-    np.testing.assert_allclose(fir_response(taps, 30, f, TS), Noncausal(Fir(taps, TS), 30).freqresp(f),
+    direct = np.exp(-1j * np.outer(2 * np.pi * f * TS, np.arange(taps.size) - 30)) @ taps   # the definition
+    np.testing.assert_allclose(fir_response(taps, 30, f, TS), direct, rtol=0, atol=tol(1e-10) * np.sum(np.abs(taps)))
+    np.testing.assert_allclose(Noncausal(Fir(taps, TS), 30).freqresp(f), direct,
                                rtol=0, atol=tol(1e-10) * np.sum(np.abs(taps)))
 
 

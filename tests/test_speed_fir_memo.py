@@ -24,10 +24,8 @@ def _fir() -> Fir:
 
 
 def _direct(fir: Fir, f_hz: np.ndarray) -> np.ndarray:
-    """The closed form without any memo."""
-    w = 2 * np.pi * np.asarray(f_hz, float) * fir.ts_s
-    k = np.arange(fir.taps.size) - fir.preview_samples
-    return np.exp(-1j * np.outer(w, k)) @ fir.taps
+    """The same evaluation without any memo (checked against the definition in tests/test_ilc_fit.py)."""
+    return noncausal.fir_freqresp(fir.taps, fir.preview_samples, f_hz, fir.ts_s)
 
 
 def test_repeated_responses_are_bitwise_the_first():

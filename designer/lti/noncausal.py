@@ -32,7 +32,7 @@ from designer.lti.zpk import Zpk
 if TYPE_CHECKING:
     import control
 
-__all__ = ["Fir", "Noncausal", "apply_with_preview", "CausalFilter"]
+__all__ = ["Fir", "Noncausal", "apply_with_preview", "fir_freqresp", "CausalFilter"]
 
 #: Grids whose response one :class:`Fir` keeps (:meth:`Fir.freqresp`); the memo starts over beyond it.
 _RESPONSE_MEMO_MAX = 64
@@ -51,6 +51,28 @@ class CausalFilter(Protocol):
         axis : int
             Time axis.
         """
+
+
+def fir_freqresp(taps: npt.ArrayLike, preview_samples: int, f_hz: npt.ArrayLike, ts_s: float) -> np.ndarray:
+    """``sum_k h_k e^{-j w (k - p)}`` on ``f_hz`` by Horner's rule in ``e^{-j w}``.
+
+    One complex exponential per frequency instead of one per frequency and
+    tap; on the unit circle the recursion does not amplify rounding (its
+    error stays at a few ``eps * sum |h_k|``).
+
+    Parameters
+    ----------
+    taps : array_like, 1-D
+        ``h_k``.
+    preview_samples : int
+        Preview ``p`` [samples].
+    f_hz : array_like
+        Frequencies [Hz].
+    ts_s : float
+        Sample time [s].
+    """
+    w = 2 * np.pi * np.asarray(f_hz, float) * ts_s
+    return np.polyval(np.asarray(taps, float)[::-1], np.exp(-1j * w)) * np.exp(1j * w * preview_samples)
 
 
 @dataclass(frozen=True)
@@ -101,9 +123,7 @@ class Fir:
         key = f.tobytes()
         h = memo.get(key)
         if h is None:
-            w = 2 * np.pi * f * self.ts_s
-            k = np.arange(self.taps.size) - self.preview_samples
-            h = np.exp(-1j * np.outer(w, k)) @ self.taps
+            h = fir_freqresp(self.taps, self.preview_samples, f, self.ts_s)
             if len(memo) >= _RESPONSE_MEMO_MAX:
                 memo.clear()
             memo[key] = h

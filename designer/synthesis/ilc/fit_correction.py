@@ -40,6 +40,7 @@ import numpy as np
 
 from designer.errors import SpecError
 from designer.lti.noncausal import Fir, Noncausal
+from designer.lti.noncausal import fir_freqresp as fir_response
 from designer.synthesis.ilc.certificate import BAND_GAIN, CaseResponses
 from designer.synthesis.ilc.robust_fir import RobustFirSolution, RobustFirSpec, _binding, _Case, _solve, _worst_peaks
 
@@ -70,24 +71,6 @@ def combined_fir(base: Noncausal, taps: np.ndarray, preview_samples: int) -> Non
 def _rows(f_hz: np.ndarray, tu: np.ndarray, spec: RobustFirSpec, ts_s: float) -> np.ndarray:
     k = np.arange(spec.n_taps) - spec.preview_samples
     return np.exp(-2j * np.pi * ts_s * np.outer(f_hz, k)) * tu[:, None]
-
-
-def fir_response(taps: np.ndarray, preview_samples: int, f_hz: np.ndarray, ts_s: float) -> np.ndarray:
-    """``sum_k f_k e^{-j w (k - p)}`` on ``f_hz`` by Horner's rule in ``e^{-j w}`` (stable on the unit circle).
-
-    Parameters
-    ----------
-    taps : numpy.ndarray
-        ``f_k``.
-    preview_samples : int
-        Preview ``p``.
-    f_hz : numpy.ndarray
-        Frequencies [Hz].
-    ts_s : float
-        Sample time [s].
-    """
-    w = 2 * np.pi * np.asarray(f_hz, float) * ts_s
-    return np.polyval(np.asarray(taps, float)[::-1], np.exp(-1j * w)) * np.exp(1j * w * preview_samples)
 
 
 def _base_response(base: Noncausal, f_hz: np.ndarray) -> np.ndarray:
