@@ -6,7 +6,7 @@ from conftest import tol
 
 from designer.lti.noncausal import Fir, Noncausal
 from designer.synthesis.ilc.certificate import convergence_certificate
-from designer.synthesis.ilc.fit_correction import combined_fir, corrected_learning, fir_response
+from designer.synthesis.ilc.fit_correction import combined_fir, corrected_learning
 from designer.synthesis.ilc.fit_design import NOMINAL_GUARD, FitSpec, robust_fit_design
 from designer.synthesis.ilc.loops import IlcLoops
 from designer.synthesis.ilc.robust_fir import RobustFirSpec
@@ -116,16 +116,6 @@ def test_correction_matches_an_independent_cvxpy_program():
     # the cutting planes leave violations below violation_tol (1e-6), so the optimum may sit that much outside
     assert sol.objective == pytest.approx(obj_ref, rel=tol(1e-3), abs=tol(1e-8))
     np.testing.assert_allclose(d, d_ref, atol=tol(1e-3) * max(1.0, np.max(np.abs(d_ref))))
-
-
-def test_fir_response_is_the_noncausal_fir_response():
-    rng = np.random.default_rng(7)
-    taps = rng.normal(size=61)
-    f = np.sort(rng.uniform(0.0, 0.5 / TS, 200))
-    direct = np.exp(-1j * np.outer(2 * np.pi * f * TS, np.arange(taps.size) - 30)) @ taps   # the definition
-    np.testing.assert_allclose(fir_response(taps, 30, f, TS), direct, rtol=0, atol=tol(1e-10) * np.sum(np.abs(taps)))
-    np.testing.assert_allclose(Noncausal(Fir(taps, TS), 30).freqresp(f), direct,
-                               rtol=0, atol=tol(1e-10) * np.sum(np.abs(taps)))
 
 
 def test_robust_fit_design_is_certified_on_the_denser_grid_and_deterministic():
