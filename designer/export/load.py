@@ -51,8 +51,9 @@ def scipy_sos(system: Zpk | Sos | Fir | Noncausal) -> np.ndarray | None:
     """The causal sections as a scipy SOS array ``(n, 6)`` (delay and preview not included), or None.
 
     ``None`` for a continuous ``Zpk``, and for an FIR whose factorisation into
-    sections does not reproduce its taps' response to ``1e-9`` of its peak (a
-    long FIR's zeros are ill-conditioned): filter such an FIR with its taps,
+    sections does not reproduce its taps' frequency response to ``1e-9`` of its
+    peak and its taps as the cascade's impulse response to ``1e-9`` of the
+    largest tap (a long FIR's zeros are ill-conditioned): filter such an FIR with its taps,
     ``scipy.signal.lfilter(taps, 1.0, x)``. The delay (``Sos.delay_samples``)
     and the preview (``Noncausal.preview_samples``) are separate integers.
 
@@ -83,6 +84,11 @@ def _fir_sos(taps: np.ndarray) -> np.ndarray | None:
     h_taps = sig.freqz(taps, 1.0, worN=w)[1]
     h_sos = sig.sosfreqz(sos, worN=w)[1]
     ok = np.max(np.abs(h_sos - h_taps)) <= 1e-9 * max(float(np.max(np.abs(h_taps))), 1e-300)
+    # and in time: the cascade's impulse response is the taps (a product of sections can match in frequency
+    # while the sections' intermediate signals grow so large that their rounding swamps the output)
+    impulse = np.zeros(taps.size)
+    impulse[0] = 1.0
+    ok = ok and np.max(np.abs(sig.sosfilt(sos, impulse) - taps)) <= 1e-9 * g
     return sos if ok else None
 
 

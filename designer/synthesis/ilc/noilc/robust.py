@@ -229,6 +229,11 @@ def _certificate(nominal: StateSpace, cases: Mapping[str, StateSpace | None], re
     f2 = {c: f2_fn(g.f_hz) for c, g in grids.items()}
     # A relative 1e-6 above the requirement: the bound holds at the worst point despite rounding.
     wr = max([wr] + [required_input_weight(g, f2[c], ws, bound) for c, g in grids.items()]) * (1.0 + 1e-6)
+    # Raising Wr moves the peaks of phi_c: they are located again for the final weights (and Wr raised
+    # once more if a peak found there needs it), so the factor is the supremum for the weights certified.
+    grids = {c: refine_peaks(g, resp[""], resp[c], f2_fn, ws, wr, we) for c, g in grids.items()}
+    f2 = {c: f2_fn(g.f_hz) for c, g in grids.items()}
+    wr = max([wr] + [required_input_weight(g, f2[c], ws, bound) * (1.0 + 1e-6) for c, g in grids.items()])
     factor, worst = {}, {}
     for c, g in grids.items():
         phi = contraction_factor(g, f2[c], ws, wr)
