@@ -285,8 +285,11 @@ def _balanced_if_finer(real: ModalRealisation, a, b, c, d, cond_max, check_sampl
     tb, tb_inv = basis
     if not minimal and tb.shape[1] < a.shape[0]:
         return real  # the balanced basis leaves out states of (numerically) zero Hankel singular value
+    at = tb_inv @ a @ tb
+    if _spectral_radius(at) > _spectral_radius(a) + 1e-6:
+        return real  # an ill-conditioned basis: the similarity did not keep the poles
     try:
-        alt = _modal_form(tb_inv @ a @ tb, tb_inv @ b, c @ tb, d, cond_max, check_samples, coupling_max, minimal)
+        alt = _modal_form(at, tb_inv @ b, c @ tb, d, cond_max, check_samples, coupling_max, minimal)
     except SpecError:
         return real
     if np.max(np.diff(alt.blocks)) >= np.max(np.diff(real.blocks)):
@@ -422,6 +425,10 @@ def _balance_blocks(t, bm, cm, blocks) -> None:
             cm[:, i0:i1] *= alpha
 
 
+def _spectral_radius(a: np.ndarray) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(a)))) if a.size else 0.0
+
+
 def _negligible_blocks(am, bm, cm, blocks, h_scale, rtol, horizon) -> np.ndarray:
     """Blocks whose whole impulse-response contribution stays below ``rtol`` of every output's scale.
 
@@ -440,6 +447,8 @@ def _negligible_blocks(am, bm, cm, blocks, h_scale, rtol, horizon) -> np.ndarray
         if rough.max() > 1e3 * rtol:
             continue
         ab = am[i0:i1, i0:i1]
+        if _spectral_radius(ab) >= 1.0:
+            continue  # its powers do not decay: never negligible
         p = np.eye(i1 - i0)
         g = 1.0
         for _ in range(horizon):
