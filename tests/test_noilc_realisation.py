@@ -190,3 +190,20 @@ def test_block_form_update_matches_the_generic_kernels_and_the_dense_qp(delayed_
     for up in (auto, ipm, gen):
         assert up.status == "optimal" and up.kkt.worst <= tol(1e-10)
         assert np.linalg.norm(up.du - ref.du) <= tol(1e-9) * np.linalg.norm(ref.du)
+
+
+def test_a_block_whose_powers_grow_is_never_negligible_and_does_not_overflow():
+    """An unstable block with tiny input and output couplings (what an ill-conditioned basis can produce) stays
+    in the realisation; its powers over the horizon would overflow, so the bound is not attempted."""
+    import warnings
+
+    from designer.synthesis.ilc.noilc import modal
+
+    am = np.diag([1.2234, 0.5])
+    bm = np.array([1e-10, 1.0])
+    cm = np.array([[1e-9, 1.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        drop = modal._negligible_blocks(am, bm, cm, np.array([0, 1, 2]), np.array([1.0]), 1e-12, 5000)
+    assert not drop[0]
+    assert modal._spectral_radius(am) == pytest.approx(1.2234, rel=1e-12)
