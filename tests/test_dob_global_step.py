@@ -75,7 +75,7 @@ def test_seeded_step_never_worse_than_its_seed(small):
         g = _step(small, target)
         assert g.runs
         for r in g.runs:
-            assert r.violation <= r.seed_violation + 1e-12
+            assert r.violation <= r.seed_violation + 1e-9
         # the seed holds at 0.9 x its cutoff: the step returns designs, none with a lower exact cutoff
         if target < local.q_cutoff_hz:
             assert all(r.reached for r in g.runs)

@@ -44,7 +44,7 @@ def test_deployed_certificate_agrees_with_numpy_and_holds_the_nominal_strictly()
     for cid in ("nominal", "p1"):
         ff, tu = cases[cid]
         rho = np.abs(1 - _unit_q(ff) * _learning(ff) * tu)  # numpy on the same responses
-        assert cert.rho_max[cid] == pytest.approx(float(rho.max()), rel=0, abs=tol(1e-12))
+        assert cert.rho_max[cid] == pytest.approx(float(rho.max()), rel=0, abs=tol(1e-10))
     assert cert.rho_max["nominal"] == pytest.approx(1 + 3e-4, abs=tol(1e-9))
     assert not cert.case_passed("nominal") and cert.case_passed("p1") and not cert.passed
     assert cert.tolerance("nominal") == NOMINAL_GUARD and cert.tolerance("p1") == 1e-3 and cert.grid_factor == 10

@@ -38,7 +38,7 @@ def _reference(l_fn, cases, ts_s, margin, growth_tolerance=0.0, max_pairs=8, n_g
     def feasible(betas):
         for f, lt in lts:
             r, m, _, _ = rho_and_margin(q_ilc_response(betas, f, ts_s), lt)
-            if r > 1 + growth_tolerance + 1e-12 or m < margin:
+            if r > 1 + growth_tolerance + 1e-12 or m < margin:  # the rule of q_design, guard included
                 return False
         return True
 

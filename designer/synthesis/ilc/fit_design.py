@@ -50,7 +50,8 @@ from designer.errors import InfeasibleDesignError, SolverError, SpecError
 from designer.lti.noncausal import Fir, Noncausal
 from designer.synthesis.ilc.bound import interpolate_cases
 from designer.synthesis.ilc.bound_solver import disc_optimum
-from designer.synthesis.ilc.certificate import BAND_GAIN, CaseResponses, ConvergenceCertificate, convergence_certificate
+from designer.synthesis.ilc.certificate import (BAND_GAIN, NOMINAL_GUARD, CaseResponses, ConvergenceCertificate,
+                                               convergence_certificate)
 from designer.synthesis.ilc.fit_correction import corrected_learning, fir_response
 from designer.synthesis.ilc.robust_fir import RobustFirSolution, RobustFirSpec
 from designer.synthesis.ilc.loops import IlcLoops
@@ -65,9 +66,6 @@ _BISECT_STEPS = 30
 _GAP_TOL = 1e-3
 #: Factor by which the weight grows at the frequencies failing in a refit round.
 _REWEIGHT = 10.0
-#: The nominal plant's strict eq. 4.9: ``|1 - F T_u,0| <= 1 + NOMINAL_GUARD`` (a rounding-level guard, far below
-#: the growth tolerance of the perturbed cases).
-NOMINAL_GUARD = 1e-9
 #: Tap energy weight of the correction (it only keeps the program strictly convex).
 _CORRECTION_TAP_WEIGHT = 1e-6
 #: The correction's first active set: the base's violated peaks only (a stride longer than any grid).
